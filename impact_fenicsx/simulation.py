@@ -232,6 +232,7 @@ class ImpactSimulation:
         lam = np.zeros(n)
         lam_new = np.zeros(n)
         g = cand.phi0.copy()
+        self.contact_forces, self.gaps = lam, g
         q = np.zeros(n)
         g_new = np.zeros(n)
         Ylocal = self.Y
@@ -341,6 +342,7 @@ class ImpactSimulation:
                     "a tighter contact.tol or another contact.solver")
             lam, lam_new = lam_new, lam
             g, g_new = g_new, g
+            self.contact_forces, self.gaps = lam, g  # current nodal forces (N) and gaps (m), for monitors
 
             u_cm = self.mz.dot(s.u) / self.mass
             max_indent = max(max_indent, -u_cm)

@@ -1,0 +1,203 @@
+"""Command line: `python3 run.py [SCENE.toml] [--set section.key=value ...] [--out DIR] [--force] [--quiet]`.
+
+Also `python3 run.py report DIR` (rebuild the report of a finished run). Console output comes from rank 0 only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+from mpi4py import MPI
+
+from .output import FieldWriter, OutputError, prepare_run_dir, write_csv, write_json
+from .scene import SceneError, load_scene
+
+log = logging.getLogger("impact_fenicsx")
+
+
+class _RankZero(logging.Filter):
+    def filter(self, record):
+        return MPI.COMM_WORLD.rank == 0
+
+
+def setup_logging(quiet: bool) -> None:
+    handler = logging.StreamHandler(sys.stdout)
+    handler.addFilter(_RankZero())
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    root = logging.getLogger("impact_fenicsx")
+    root.handlers[:] = [handler]
+    root.setLevel(logging.WARNING if quiet else logging.INFO)
+    root.propagate = False
+
+
+class Progress:
+    """One line on rank 0 every `interval` seconds: simulated time, step rate and ETA."""
+
+    def __init__(self, dt: float, expected_end: float, quiet: bool, interval: float = 5.0):
+        self.dt, self.expected_end, self.quiet, self.interval = dt, expected_end, quiet, interval
+        self.t0 = self.last = time.perf_counter()
+        self.k0 = 0
+
+    def update(self, step: int, t: float) -> None:
+        now = time.perf_counter()
+        if self.quiet or now - self.last < self.interval:
+            return
+        self.last = now
+        rate = step / (now - self.t0)
+        left = max(0.0, (self.expected_end - t) / self.dt)
+        log.info("  t = %9.3f us  step %8d  %7.0f steps/s  ETA %6.0f s", t * 1e6, step, rate, left / rate)
+
+
+def _describe(sim) -> None:
+    """The time-step advice printed before stepping."""
+    p, sc = sim.plan, sim.scene
+    log.info("mesh: %d dofs, %d contact candidates out to r = %.3e m, refined to %.3e m within %.3e m%s",
+             sim.ndofs, sim.cand.n, sim.cand.r[-1], sc.mesh.size_contact, p.refine_radius,
+             " (generated)" if sim.mesh_generated else " (cached)")
+    log.info("time step: dt = %.4e s = %.3g x the CFL step h/c_L = %.4e s (scheme %s)",
+             p.dt, p.dt / p.cfl_step, p.cfl_step, sim.scheme.name)
+    if p.hertz:
+        log.info("Hertz: contact time %.4e s (%d steps of dt), peak force %.4e N, contact radius %.4e m",
+                 p.hertz["contact_time"], round(p.hertz["contact_time"] / p.dt), p.hertz["max_contact_force"],
+                 p.hertz["max_contact_radius"])
+    for w in sim.warnings:
+        log.warning("warning: %s", w)
+
+
+def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = False,
+              quiet: bool = False) -> dict:
+    """Run one scene into the folder `out` and return its summary. Collective.
+
+    On an instability or contact failure the partial history and error.txt are written, no summary.json,
+    and the exception is raised again.
+    """
+    from .simulation import HISTORY_COLUMNS, ImpactSimulation
+
+    t_start = time.perf_counter()
+    out = prepare_run_dir(Path(out), force, comm)
+    sim = ImpactSimulation(scene, comm)
+    writer = None
+    try:
+        _describe(sim)
+        t_out = 0.0
+        if scene.output.xdmf:
+            t0 = time.perf_counter()
+            writer = FieldWriter(out / "fields.xdmf", sim.msh, sim.V)
+            writer.write(0.0, displacement=sim.scheme.u, velocity=sim.scheme.v)
+            t_out += time.perf_counter() - t0
+        monitor = None
+        if scene.stress.enabled:
+            from .stress import StressMonitor
+
+            monitor = StressMonitor(sim, out)
+        expected = sim.plan.end or (sim.plan.hertz["contact_time"] + sim.plan.margin)
+        progress = Progress(sim.plan.dt, expected, quiet)
+        every = scene.output.every
+        for rep in sim.steps():
+            if writer is not None and rep.step % every == 0:
+                t0 = time.perf_counter()
+                writer.write(rep.time, displacement=sim.scheme.u, velocity=sim.scheme.v)
+                t_out += time.perf_counter() - t0
+            if monitor is not None and rep.step % scene.stress.every == 0:
+                monitor.sample(rep)
+            progress.update(rep.step, rep.time)
+        sim.timers["time_loop"] -= t_out
+        t0 = time.perf_counter()
+        if writer is not None:
+            writer.close()
+        summary = sim.summary()
+        if monitor is not None:
+            summary.update(monitor.finish())
+            sim.timers["stress"] = monitor.wall_time
+        if comm.rank == 0:
+            write_csv(out / "history.csv", HISTORY_COLUMNS, sim.history)
+        sim.timers["output"] = t_out + time.perf_counter() - t0
+        summary["phase_wall_times"] = {k: sim.timers[k] for k in
+                                       ("mesh", "assembly", "contact_setup", "time_loop", "output")}
+        summary["lcp_wall_time"] = sim.timers["lcp"]
+        summary["wall_time"] = time.perf_counter() - t_start
+        summary["scene"] = scene.to_dict()
+        if comm.rank == 0:
+            write_json(out / "summary.json", summary)
+        if scene.output.report:
+            from .report import build_report
+
+            build_report(out, comm)
+        _report_result(summary)
+        return summary
+    except Exception as exc:
+        if writer is not None:
+            writer.close()
+        if comm.rank == 0:
+            try:
+                rows = getattr(sim, "history", [])
+                write_csv(out / "history.partial.csv", HISTORY_COLUMNS, rows)
+                (out / "error.txt").write_text(f"{type(exc).__name__}: {exc}\n")
+            except OSError:
+                pass
+        raise
+    finally:
+        sim.destroy()
+
+
+def _report_result(s: dict) -> None:
+    h = s["hertz"] or {}
+
+    def rel(key):
+        return f"({(s[key] / h[key] - 1) * 100:+.2f} % vs Hertz)" if h.get(key) and s[key] else ""
+
+    if s["contact_time"] is not None:
+        log.info("contact time      %.5e s %s", s["contact_time"], rel("contact_time"))
+    log.info("peak force        %.5e N %s", s["max_contact_force"], rel("max_contact_force"))
+    log.info("contact radius    %.5e m %s", s["max_contact_radius"], rel("max_contact_radius"))
+    if s["restitution"] is not None:
+        log.info("restitution       %.6f (rebound %.5e m/s)", s["restitution"], s["rebound_speed"])
+    log.info("energy: max rise %.2e of initial, penetration %.2e m, %d steps, wall %.2f s on %d rank(s)",
+             s["energy_max_rel_increase"], s["max_penetration"], s["nsteps"], s["wall_time"], s["ranks"])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="run.py", description=(
+        "Simulate a ball striking a rigid floor (axisymmetric FEM + Signorini contact). "
+        "Subcommand: 'report DIR' rebuilds a run's report."))
+    p.add_argument("scene", nargs="?", help="scene TOML file (default: scenes/thesis.toml, the thesis run)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a scene value, e.g. --set mesh.size_contact=80e-6 (repeatable)")
+    p.add_argument("--out", type=Path, help="run folder (default: output.directory of the scene)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing run folder")
+    p.add_argument("--quiet", "-q", action="store_true", help="only warnings and errors on the console")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    comm = MPI.COMM_WORLD
+    if argv and argv[0] == "report":
+        from .report import main as report_main
+
+        return report_main(argv[1:])
+    args = build_parser().parse_args(argv)
+    setup_logging(args.quiet)
+    try:
+        scene = load_scene(args.scene, args.overrides)
+    except (SceneError, OSError) as exc:
+        if comm.rank == 0:
+            print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out = args.out or Path(scene.output.directory)
+    log.info("impact_fenicsx: scene %s (%s) -> %s", scene.name, scene.source, out)
+    try:
+        run_scene(scene, out, comm, args.force, args.quiet)
+    except OutputError as exc:
+        if comm.rank == 0:
+            print(f"error: {exc}", file=sys.stderr)
+        return 3
+    except Exception as exc:  # noqa: BLE001 -- a failed run must say why and exit non-zero
+        if comm.rank == 0:
+            print(f"error: the run failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    return 0

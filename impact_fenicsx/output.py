@@ -1,0 +1,134 @@
+"""What a run writes: the run folder, XDMF fields, history.csv and summary.json (atomically).
+
+Plain files are written by rank 0 only, through a temporary file and a rename, so a reader never sees a half
+written summary; XDMF/HDF5 writes are collective. Every write failure names the path.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+
+class OutputError(RuntimeError):
+    """A run folder or output file could not be created or written."""
+
+
+def prepare_run_dir(path: Path, force: bool, comm: MPI.Comm) -> Path:
+    """Create the run folder; refuse an existing non-empty one unless `force`. Collective."""
+    error = None
+    if comm.rank == 0:
+        try:
+            if path.exists() and any(path.iterdir()) and not force:
+                error = (f"run folder {path} already holds a run; choose another --out, or pass --force to "
+                         "overwrite it")
+            else:
+                path.mkdir(parents=True, exist_ok=True)
+                probe = path / ".write-test"
+                probe.write_text("")
+                probe.unlink()
+        except OSError as exc:
+            error = f"cannot create or write the run folder {path}: {exc.strerror or exc}"
+    error = comm.bcast(error, root=0)
+    if error:
+        raise OutputError(error)
+    return path
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write `text` to `path` through a temporary file in the same folder and a rename."""
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from exc
+
+
+def _json_safe(obj):
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_json(path: Path, data: dict) -> None:
+    atomic_write_text(path, json.dumps(_json_safe(data), indent=2, sort_keys=False) + "\n")
+
+
+def write_csv(path: Path, columns: tuple[str, ...], rows) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    for row in rows:
+        w.writerow([repr(float(x)) if isinstance(x, float) else x for x in row])
+    atomic_write_text(path, buf.getvalue())
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    """history.csv as a dict of float arrays, one per column."""
+    with open(path, encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    header, body = rows[0], rows[1:]
+    data = np.array(body, dtype=float).reshape(len(body), len(header))
+    return {name: data[:, i] for i, name in enumerate(header)}
+
+
+class FieldWriter:
+    """XDMF time series of the displacement and velocity (and what else was asked), for ParaView.
+
+    Collective. Close it (or use it as a context manager) so the HDF5 file is complete.
+    """
+
+    def __init__(self, path: Path, msh, V, names=("displacement", "velocity")):
+        from dolfinx import fem, io
+
+        self.path = path
+        try:
+            self.file = io.XDMFFile(msh.comm, str(path), "w")
+        except RuntimeError as exc:
+            raise OutputError(f"cannot open {path} for writing: {exc}") from exc
+        self.file.write_mesh(msh)
+        self.functions = {}
+        for name in names:
+            fn = fem.Function(V, name=name)
+            self.functions[name] = fn
+
+    def write(self, t: float, **vectors) -> None:
+        """Write the named PETSc vectors (owned values) at time t (s)."""
+        for name, vec in vectors.items():
+            fn = self.functions[name]
+            n = vec.getLocalSize()
+            fn.x.array[:n] = vec.array_r
+            fn.x.scatter_forward()
+            self.file.write_function(fn, t)
+
+    def close(self) -> None:
+        if self.file is not None:
+            self.file.close()
+            self.file = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
