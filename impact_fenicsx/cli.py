@@ -102,8 +102,8 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
                 t0 = time.perf_counter()
                 writer.write(rep.time, displacement=sim.scheme.u, velocity=sim.scheme.v)
                 t_out += time.perf_counter() - t0
-            if monitor is not None and rep.step % scene.stress.every == 0:
-                monitor.sample(rep)
+            if monitor is not None:
+                monitor.observe(rep)  # samples every stress.every steps and at the snapshot times
             progress.update(rep.step, rep.time)
         sim.timers["time_loop"] -= t_out
         t0 = time.perf_counter()

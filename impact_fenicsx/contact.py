@@ -234,9 +234,10 @@ class TaoQP(LCP):
         reason = self.tao.getConvergedReason()
         if reason < 0:
             names = {v: k for k, v in vars(PETSc.TAO.ConvergedReason).items() if isinstance(v, int)}
+            _, gnorm, _ = self.tao.getSolutionNorm()
             raise ContactError(f"TAO ({self.type}) did not solve the contact LCP: {names.get(reason, reason)} "
-                               f"after {self.tao.getIterationNumber()} iterations (gradient norm "
-                               f"{self.tao.getGradientNorm():.3e}, tolerance {atol:.3e}); raise contact.max_it "
+                               f"after {self.tao.getIterationNumber()} iterations (projected gradient norm "
+                               f"{gnorm:.3e}, tolerance {atol:.3e}); raise contact.max_it "
                                "or try -contact_tao_type bnls / contact.solver = 'pgs'")
         y[:] = self.y.array
         return self.tao.getIterationNumber()

@@ -12,18 +12,25 @@ so u^{k+1} = u_free + c y and the LCP matrix is c C S^-1 C^T with the scheme's c
 * `thesis` (eqs. 2.19-2.20 with the viscosity of 4.3): consistent mass, S = M + h/2 D + h^2/4 K, the new
   force acts over the whole step in the velocity update, c = h^2/2. Contact work per step
   lambda^{k+1} . (g^{k+1} - g^k) = -lambda^{k+1} . g^k <= 0 (the analogue of eq. 2.32 for this scheme).
-* `redistributed` (Khenous, Laborde and Renard 2008): lumped mass with the contact nodes made massless,
-  Newmark's average-acceleration rule in displacement form, S = K + 4/h^2 M_L + 2/h D, c = 1. The force is
-  averaged over the step; contact work -(lambda^{k+1} . g^k + lambda^k . g^{k+1}) / 2 <= 0, which vanishes
-  for massless contact nodes up to the release of a node: no spurious impact loss, a smooth force history.
+* `redistributed`: the same update with the lumped mass in which the contact nodes are massless (Khenous,
+  Laborde and Renard 2008). Contact work -lambda^{k+1} . g^k <= 0 for any dt, and small because a
+  massless node carries no kinetic energy into the contact: no impact loss, a smooth force history.
+* `redistributed_newmark`: massless contact nodes with Newmark's average-acceleration rule in displacement
+  form, S = K + 4/h^2 M_L + 2/h D, c = 1. The force is averaged over the step; contact work
+  (lambda^k . g^{k+1} - lambda^{k+1} . g^k) / 2, which is positive when a node is released, so the energy
+  can grow at large steps (measured: +0.4 % at 100 h/c_L on the coarse drop).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from petsc4py import PETSc
 
+from . import operators as ops
 
-SCHEMES = ("thesis", "redistributed")
+
+SCHEMES = ("thesis", "redistributed", "redistributed_newmark")
 
 class Scheme:
     """Common state: displacement u, velocity v (PETSc vectors of V), the system matrix S."""
@@ -44,6 +51,9 @@ class Scheme:
         self.tmp = K.createVecRight()
         self.tmp2 = K.createVecRight()
         self.u_old = K.createVecRight()  # u^k, kept by correct() for the step's energy terms
+
+    def start(self) -> None:
+        """Called once before the first step, after the initial u and v are set."""
 
     # -- energies (J) -------------------------------------------------------------------------------------
     def mass_mult(self, x: PETSc.Vec, y: PETSc.Vec) -> None:
@@ -72,30 +82,58 @@ class Scheme:
             obj.destroy()
 
 
+@dataclass(frozen=True)
+class Material:
+    """Density (kg/m^3), Lame parameters (Pa) and Kelvin-Voigt viscosity parameters (Pa s)."""
+
+    density: float
+    lmbda: float
+    mu: float
+    lmbda_v: float = 0.0
+    mu_v: float = 0.0
+
+    def elastic(self, c_k: float, c_d: float) -> tuple[float, float]:
+        """(lambda, mu) of the form c_k K + c_d D."""
+        return c_k * self.lmbda + c_d * self.lmbda_v, c_k * self.mu + c_d * self.mu_v
+
+
+def _assemble(V, mat: Material, mass_factor: float, c_k: float, c_d: float, bcs, diagonal: float):
+    return ops.assemble_matrix(ops.combined_form(V, mat.density, mass_factor, *mat.elastic(c_k, c_d)), bcs,
+                               diagonal)
+
+
 class ThesisTrapezoidal(Scheme):
-    """Thesis eqs. 2.19-2.20 / 4.3 in velocity form, consistent mass."""
+    """Thesis eqs. 2.19-2.20 / 4.3 in velocity form: the contact impulse h lambda^{k+1} acts in the velocity
+    update. With the consistent mass (m = None) this is the thesis scheme; with a lumped mass vector m the
+    same update runs with the diagonal mass (RedistributedTrapezoidal)."""
 
     name = "thesis"
 
-    def __init__(self, V, h, M, K, D, f, bcs):
+    def __init__(self, V, h, mat: Material, K, D, f, bcs, m: PETSc.Vec | None = None):
         super().__init__(V, h, K, D, f)
-        self.M = M
-        S = M.copy()
-        S.axpy(h * h / 4.0, K, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-        if D is not None:
-            S.axpy(h / 2.0, D, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-        # the explicit part M - h/2 D - h^2/4 K of eq. 4.3, once, so that a step costs two products
-        R = S.duplicate(copy=True)
-        R.scale(-1.0)
-        R.axpy(2.0, M, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-        self.R = R
-        _unit_diagonal_on_bcs(S, bcs)
-        self.S = S
+        consistent = 1.0 if m is None else 0.0
+        # S = M + h/2 D + h^2/4 K and the explicit part R = M - h/2 D - h^2/4 K of eq. 4.3, each assembled once
+        self.S = _assemble(V, mat, consistent, h * h / 4.0, h / 2.0, bcs, diagonal=1.0)
+        self.R = _assemble(V, mat, consistent, -h * h / 4.0, -h / 2.0, bcs, diagonal=0.0)
+        if m is None:
+            self.M = ops.assemble_matrix(ops.mass_form(V, mat.density), bcs)
+        else:
+            self.S.setDiagonal(m, addv=PETSc.InsertMode.ADD_VALUES)
+            self.R.setDiagonal(m, addv=PETSc.InsertMode.ADD_VALUES)
+            self.M = None
+            self.m = m
         self.c = h * h / 2.0
         self.v_free = K.createVecRight()
+        self.v_prev = K.createVecRight()  # v^{k-1}, for the initial guess
+
+    def start(self) -> None:
+        self.v.copy(self.v_prev)
 
     def mass_mult(self, x, y):
-        self.M.mult(x, y)
+        if self.M is not None:
+            self.M.mult(x, y)
+        else:
+            y.pointwiseMult(self.m, x)
 
     def free_step(self, ksp: PETSc.KSP) -> PETSc.Vec:
         h = self.h
@@ -105,7 +143,9 @@ class ThesisTrapezoidal(Scheme):
         self.rhs.axpy(-h, self.tmp)
         if self.f is not None:
             self.rhs.axpy(h, self.f)
-        self.v.copy(self.v_free)  # initial guess: the last velocity
+        # initial guess for an iterative solver: v^k extrapolated linearly, 2 v^k - v^{k-1}
+        self.v_free.waxpy(-1.0, self.v_prev, self.v)
+        self.v_free.aypx(1.0, self.v)
         ksp.solve(self.rhs, self.v_free)
         # u_free = u + h/2 (v + v_free)   (eq. 2.20)
         self.u_free.waxpy(1.0, self.v, self.v_free)
@@ -115,6 +155,7 @@ class ThesisTrapezoidal(Scheme):
     def correct(self, y: PETSc.Vec | None) -> None:
         """u^{k+1} = u_free + h^2/2 y, v^{k+1} = v_free + h y."""
         self.u.copy(self.u_old)
+        self.v.copy(self.v_prev)
         self.u_free.copy(self.u)
         self.v_free.copy(self.v)
         if y is not None:
@@ -128,30 +169,41 @@ class ThesisTrapezoidal(Scheme):
     def destroy(self):
         super().destroy()
         self.v_free.destroy()
+        self.v_prev.destroy()
         self.R.destroy()
+        if self.M is not None:
+            self.M.destroy()
 
 
-class RedistributedNewmark(Scheme):
-    """Newmark average acceleration in displacement form with the redistributed lumped mass m."""
+class RedistributedTrapezoidal(ThesisTrapezoidal):
+    """The thesis's update (contact impulse h lambda^{k+1}) with the redistributed lumped mass: massless
+    contact nodes (Khenous, Laborde and Renard 2008). Contact work -lambda^{k+1} . g^k <= 0 for any dt."""
 
     name = "redistributed"
 
-    def __init__(self, V, h, m: PETSc.Vec, K, D, f, bcs):
+
+class RedistributedNewmark(Scheme):
+    """Newmark average acceleration in displacement form with the redistributed lumped mass m: the lead of
+    the stability issue. The contact force is averaged over the step, so the contact work per step is
+    (lambda^k . g^{k+1} - lambda^{k+1} . g^k) / 2: negative at impact, positive when a node is released."""
+
+    name = "redistributed_newmark"
+
+    def __init__(self, V, h, mat: Material, K, D, f, bcs, m: PETSc.Vec):
         super().__init__(V, h, K, D, f)
         self.m = m
-        S = K.copy()
-        if D is not None:
-            S.axpy(2.0 / h, D, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        S = _assemble(V, mat, 0.0, 1.0, 2.0 / h, bcs, diagonal=1.0)  # K + 2/h D
         diag = m.copy()
         diag.scale(4.0 / (h * h))
         S.setDiagonal(diag, addv=PETSc.InsertMode.ADD_VALUES)
         diag.destroy()
-        _unit_diagonal_on_bcs(S, bcs)
         self.S = S
         self.c = 1.0
         self.Ma = K.createVecRight()  # M a^k, the inertial force (0 on massless dofs)
-        if f is not None:
-            f.copy(self.Ma)  # at rest in strain, no contact force: M a^0 = f
+
+    def start(self) -> None:
+        if self.f is not None:
+            self.f.copy(self.Ma)  # no strain, no contact force, rigid velocity: M a^0 = f
 
     def mass_mult(self, x, y):
         y.pointwiseMult(self.m, x)
@@ -199,13 +251,3 @@ class RedistributedNewmark(Scheme):
     def destroy(self):
         super().destroy()
         self.Ma.destroy()
-
-
-def _unit_diagonal_on_bcs(S: PETSc.Mat, bcs) -> None:
-    """Put 1 on the (zeroed) diagonal of the axis u_r dofs so that S stays non-singular."""
-    ones = S.createVecRight()
-    for bc in bcs:
-        dofs, n_owned = bc.dof_indices()
-        ones.array[dofs[:n_owned]] = 1.0
-    S.setDiagonal(ones, addv=PETSc.InsertMode.ADD_VALUES)
-    ones.destroy()

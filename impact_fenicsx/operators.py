@@ -50,11 +50,32 @@ def elastic_form(V, lmbda: float, mu: float) -> fem.Form:
     return fem.form(TWO_PI * ufl.inner(stress(strain(u, r), lmbda, mu), strain(w, r)) * r * _measure(V))
 
 
+def combined_form(V, density: float, mass_factor: float, lmbda: float, mu: float) -> fem.Form:
+    """a M + K(lambda, mu) as one form: 2 pi int (a rho u . w + sigma_{lambda,mu}(u) : eps(w)) r dr dz.
+
+    Linear combinations of M, K and D are forms of this kind, because K and D differ only in their two
+    coefficients: c1 K + c2 D = K(c1 lambda + c2 lambda_v, c1 mu + c2 mu_v). Assembling a combination
+    directly gives a fresh matrix (and PETSc's copies of BAIJ matrices multiply about 2x slower here).
+    """
+    u, w = ufl.TrialFunction(V), ufl.TestFunction(V)
+    r = radial_coordinate(V.mesh)
+    integrand = ufl.inner(stress(strain(u, r), lmbda, mu), strain(w, r))
+    if mass_factor != 0.0:
+        integrand = integrand + mass_factor * density * ufl.dot(u, w)
+    return fem.form(TWO_PI * integrand * r * _measure(V))
+
+
 def assemble_matrix(form: fem.Form, bcs, diagonal: float = 0.0) -> PETSc.Mat:
-    """Assemble a bilinear form with the axis rows and columns zeroed (their diagonal set to `diagonal`)."""
+    """Assemble a bilinear form with the axis rows and columns zeroed (their diagonal set to `diagonal`).
+
+    Returned in PETSc's block format (BAIJ, 2x2 blocks of (u_r, u_z)): its products and LU solves are two to
+    five times faster than AIJ's here (measured on the thesis mesh, see benchmarks/).
+    """
     A = fem_petsc.assemble_matrix(form, bcs=bcs, diagonal=diagonal)
     A.assemble()
-    return A
+    B = A.convert("baij", PETSc.Mat())
+    A.destroy()
+    return B
 
 
 def _assemble_vector(form: fem.Form) -> PETSc.Vec:

@@ -48,7 +48,7 @@ DICT_SCENE_NAME = "scene"  # scene name of a scene built from a dict without `na
 # dt = DEFAULT_CFL[contact.scheme] * mesh.size_contact / c_L when neither time.dt nor time.cfl is given.
 # The thesis scheme keeps the thesis's choice (about dx / 4 c); the redistributed default comes from the
 # error-against-run-time study (benchmarks/study.py): the cheapest step within 0.5 % of the reference.
-DEFAULT_CFL = {"thesis": 0.25, "redistributed": 8.0}
+DEFAULT_CFL = {"thesis": 0.25, "redistributed": 8.0, "redistributed_newmark": 8.0}
 OUTPUT_FIELDS = ("displacement", "velocity", "stress", "max_shear", "von_mises", "contact_pressure")
 STRESS_FIELDS = ("stress", "max_shear", "von_mises")  # output fields that need stress.enabled = true
 
@@ -177,10 +177,10 @@ class ViscosityConfig:
 class ContactConfig:
     """[contact]: Signorini contact as a linear complementarity problem per step."""
 
-    scheme: str = _key(STR, "redistributed", choices=("thesis", "redistributed"))
+    scheme: str = _key(STR, "redistributed", choices=("thesis", "redistributed", "redistributed_newmark"))
     solver: str = _key(STR, "tao", choices=("tao", "pgs"))
     tao_type: str = _key(STR, "gpcg", choices=("gpcg", "bnls", "tron", "blmvm", "bqpip", "bncg"))
-    tol: float = _key(FLOAT, 1e-12, gt=0.0, lt=1.0)  # 1, relative LCP tolerance
+    tol: float = _key(FLOAT, 1e-10, gt=0.0, lt=1.0)  # 1, LCP tolerance relative to the largest free gap
     max_it: int = _key(INT, 500, ge=1)  # iterations
     candidate_factor: float = _key(FLOAT, 3.0, ge=1.0, le=100.0)  # 1, times the predicted Hertz radius
     energy_tolerance: float = _key(FLOAT, 1e-3, gt=0.0)  # 1, allowed relative energy growth

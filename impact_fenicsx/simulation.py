@@ -24,7 +24,7 @@ from petsc4py import PETSc
 from . import operators as ops
 from .contact import CandidateSet, ContactError, certificate, check_ksp, delassus_responses, make_lcp
 from .hertz import HertzImpact, static_contact
-from .integrator import RedistributedNewmark, ThesisTrapezoidal
+from .integrator import Material, RedistributedNewmark, RedistributedTrapezoidal, ThesisTrapezoidal
 from .mesh import MeshParameters, load_mesh
 
 log = logging.getLogger(__name__)
@@ -148,21 +148,16 @@ class ImpactSimulation:
         self.ez = ops.vertical_unit_field(V)
         self.mz = K.createVecRight()  # M e_z: the vertical momentum of a velocity field is mz . v
         h = plan.dt
-        if sc.contact.scheme == "thesis":
-            M = ops.assemble_matrix(ops.mass_form(V, b.density), self.bcs)
-            M.mult(self.ez, self.mz)
-            f = self._gravity_load()
-            self.scheme = ThesisTrapezoidal(V, h, M, K, D, f, self.bcs)
-            self._mass_mat = M
-        elif sc.contact.scheme == "redistributed":
+        mat = Material(b.density, b.lame_lambda, b.lame_mu, vis.lambda_v, vis.mu_v)
+        m = None
+        if sc.contact.scheme != "thesis":  # massless contact nodes (Khenous, Laborde and Renard 2008)
             m = ops.redistributed_lumped_mass(V, b.density, self.cand.local_dofs, self.bcs)
-            self.mz.pointwiseMult(m, self.ez)
-            f = self._gravity_load()
-            self.scheme = RedistributedNewmark(V, h, m, K, D, f, self.bcs)
-            self._mass_mat = m
-        else:  # the scene validates this; kept for direct use of the class
-            raise ValueError(f"contact.scheme = {sc.contact.scheme!r}: allowed 'thesis', 'redistributed'")
-        self.f = f
+        cls = {"thesis": ThesisTrapezoidal, "redistributed": RedistributedTrapezoidal,
+               "redistributed_newmark": RedistributedNewmark}[sc.contact.scheme]
+        self.scheme = cls(V, h, mat, K, D, None, self.bcs, m=m)
+        self.scheme.mass_mult(self.ez, self.mz)
+        self._mass_mat = m
+        self.f = self.scheme.f = self._gravity_load()
         self.K, self.D = K, D
         self.mass = self.mz.dot(self.ez)  # total mass of the discrete ball (kg)
         self.ksp = self._make_ksp(self.scheme.S)
@@ -201,12 +196,18 @@ class ImpactSimulation:
         cfg = self.scene.solver
         ksp = PETSc.KSP().create(self.comm)
         ksp.setOptionsPrefix("step_")
+        self._S_aij = None
+        if cfg.pc_type in ("gamg", "cholesky", "icc"):  # these need the point (AIJ) format
+            S.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+            self._S_aij = S = S.convert("aij", PETSc.Mat())
         ksp.setOperators(S)
         ksp.setType(cfg.ksp_type)
         ksp.getPC().setType(cfg.pc_type)
         if cfg.pc_type in ("cholesky", "lu") and self.comm.size > 1:
             ksp.getPC().setFactorSolverType("mumps")
         ksp.setTolerances(rtol=cfg.rtol, atol=cfg.atol, max_it=cfg.max_it)
+        if cfg.pc_type in ("lu", "cholesky") and self.comm.size == 1:
+            ksp.getPC().setFactorOrdering("nd")  # nested dissection: the least fill here
         ksp.setFromOptions()
         # the previous step is the initial guess (a direct solve ignores it)
         ksp.setInitialGuessNonzero(ksp.getType() != PETSc.KSP.Type.PREONLY)
@@ -233,6 +234,7 @@ class ImpactSimulation:
         lam_new = np.zeros(n)
         g = cand.phi0.copy()
         self.contact_forces, self.gaps = lam, g
+        s.start()
         q = np.zeros(n)
         g_new = np.zeros(n)
         Ylocal = self.Y
@@ -457,6 +459,8 @@ class ImpactSimulation:
         """Free the PETSc objects. Collective."""
         self.lcp.destroy()
         self.ksp.destroy()
+        if self._S_aij is not None:
+            self._S_aij.destroy()
         self.scheme.destroy()
         for obj in (self.K, self.D, self._mass_mat, self.f, self.ez, self.mz, self.y):
             if obj is not None:
