@@ -68,7 +68,7 @@ def project_von_mises(sigma: npt.ArrayLike, yield_strength: float) -> npt.NDArra
     d = deviator(s)
     out = d * scale[..., None]
     out[..., :3] += m[..., None]
-    return out
+    return np.where(outside[..., None], out, s)  # inside: sigma itself, bit for bit
 
 
 def plastic_power_density(sigma: npt.ArrayLike, yield_strength: float) -> npt.NDArray[np.float64]:

@@ -468,9 +468,16 @@ class StressMonitor:
         i_vm = int(np.argmax(col["max_von_mises"]))
         i_vol = int(np.argmax(col["yield_volume"]))
 
-        def first(mask):
-            idx = np.flatnonzero(mask)
-            return float(t[idx[0]]) if idx.size else None
+        def first(values, level):
+            """First time `values` reaches `level`, linear between samples (None: never)."""
+            idx = np.flatnonzero(values >= level)
+            if idx.size == 0:
+                return None
+            i = int(idx[0])
+            if i == 0:
+                return float(t[0])
+            v0, v1 = values[i - 1], values[i]
+            return float(t[i - 1] + (level - v0) / (v1 - v0) * (t[i] - t[i - 1]))
 
         rate_integral = perzyna.trapezoid(col["perzyna_rate_times_mu"], t)
         mu_lo, mu_hi = perzyna.MU_RANGE
@@ -495,9 +502,9 @@ class StressMonitor:
                                               float(col["max_von_mises_z"][i_vm])],
             "yield_strength": ys,
             "yield_criterion": "von_mises",
-            "first_yield_time": first(col["max_von_mises"] >= ys),
-            "first_yield_time_tresca": first(col["max_shear"] >= 0.5 * ys),
-            "max_shear_exceeds_yield_strength_time": first(col["max_shear"] >= ys),
+            "first_yield_time": first(col["max_von_mises"], ys),
+            "first_yield_time_tresca": first(col["max_shear"], 0.5 * ys),
+            "max_shear_exceeds_yield_strength_time": first(col["max_shear"], ys),
             "yield_volume_max": float(col["yield_volume"][i_vol]),
             "yield_volume_max_time": float(t[i_vol]),
             "yield_volume_tresca_max": float(col["yield_volume_tresca"].max()),
