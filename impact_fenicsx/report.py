@@ -285,16 +285,20 @@ def _sample_values(run: RunData, sigma):
 def fig_contours(run: RunData, path: Path) -> None:
     """Four panels: simulated max shear mirrored to r < 0, Hertz's at the simulated a and F for r > 0."""
     import matplotlib.tri as mtri
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+    from matplotlib.patches import Rectangle
 
     from .stress import CONTOUR_TIMES
 
     plt = _plt()
     ys = run.yield_strength
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7.5))
+    fig, axes = plt.subplots(2, 2, figsize=(11, 8), layout="constrained")
     amax = float(run.summary.get("max_contact_radius") or np.max(run.stress["contact_radius"]))
     win = 2.0 * amax
     levels = np.array([0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 2.75]) * 1e9
     levels = levels[levels < 1.5 * float(np.max(run.stress["max_shear"]))]
+    norm = Normalize(0.0, levels[-1] / 1e9 if levels.size else 1.0)
     for ax, target in zip(axes.ravel(), CONTOUR_TIMES, strict=True):
         snap = run.snapshot(target)
         ax.set_aspect("equal")
@@ -305,16 +309,21 @@ def fig_contours(run: RunData, path: Path) -> None:
         t, sigma, force, a = snap
         r, depth, tau = _sample_values(run, sigma)
         near = (r < 1.2 * win) & (depth < 1.2 * win)
-        tri = mtri.Triangulation(-r[near] * 1e3, depth[near] * 1e3)
-        cs = ax.tricontour(tri, tau[near] / 1e9, levels=levels / 1e9, cmap="viridis")
-        ax.tricontour(tri, tau[near] / 1e9, levels=[0.5 * ys / 1e9, ys / 1e9], colors="r",
-                      linestyles=[":", "-"], linewidths=1.2)
+        # mirrored to both sides so the triangulation spans the axis, then clipped to r < 0
+        tri = mtri.Triangulation(np.concatenate([-r[near], r[near]]) * 1e3,
+                                 np.concatenate([depth[near], depth[near]]) * 1e3)
+        vals = np.concatenate([tau[near], tau[near]]) / 1e9
+        clip = Rectangle((-win * 1e3, 0.0), win * 1e3, win * 1e3, transform=ax.transData)
+        for cs in (ax.tricontour(tri, vals, levels=levels / 1e9, cmap="viridis", norm=norm),
+                   ax.tricontour(tri, vals, levels=[0.5 * ys / 1e9, ys / 1e9], colors="r",
+                                 linestyles=[":", "-"], linewidths=1.2)):
+            cs.set_clip_path(clip)
         if a > 0 and force > 0:
             g = np.linspace(1e-9, win, 160)
             gr, gz = np.meshgrid(g, g)
             hs = hertz.stress_field(gr, gz, a, hertz_p0(force, a), run.nu)
             ht = hertz.max_shear(*hs)
-            ax.contour(gr * 1e3, gz * 1e3, ht / 1e9, levels=levels / 1e9, cmap="viridis")
+            ax.contour(gr * 1e3, gz * 1e3, ht / 1e9, levels=levels / 1e9, cmap="viridis", norm=norm)
             ax.contour(gr * 1e3, gz * 1e3, ht / 1e9, levels=[0.5 * ys / 1e9, ys / 1e9], colors="r",
                        linestyles=[":", "-"], linewidths=1.2)
         ax.axvline(0, color="k", lw=0.5)
@@ -323,9 +332,9 @@ def fig_contours(run: RunData, path: Path) -> None:
         ax.set_title(f"t = {t * US:.2f} us, a = {a * 1e3:.3f} mm, F = {force / 1e3:.2f} kN", fontsize=9)
         ax.set_xlabel("simulation  <-  r (mm)  ->  Hertz")
         ax.set_ylabel("depth below the contact plane (mm)")
-        ax.clabel(cs, fmt="%.2f", fontsize=6)
+    fig.colorbar(ScalarMappable(norm=norm, cmap="viridis"), ax=list(axes.ravel()), shrink=0.8,
+                 label="max shear contour level (GPa)")
     fig.suptitle(f"Max shear stress (GPa); red: sigma_y/2 (dotted) and sigma_y = {ys / 1e9:g} GPa (solid)")
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -507,7 +516,8 @@ def comparison_rows(run: RunData) -> list[tuple[str, str, str, str]]:
          _fmt(hz.get("max_contact_radius"), "mm", 1e3), "0.7 mm (eq. 1.62)"),
         ("max indentation", _fmt(s.get("max_indentation"), "um", US), _fmt(hz.get("max_indentation"), "um", US), ""),
         ("restitution", _fmt(s.get("restitution"), digits=6), "1", ""),
-        ("initial energy", _fmt(s.get("energy_initial"), "J"), "", "0.068 J"),
+        ("initial energy", _fmt(s.get("energy_initial"), "J"),
+         _fmt(0.5 * run.impact.mass * run.impact.speed**2 if run.impact else None, "J"), "0.068 J"),
     ]
     if run.stress is None:
         return rows
@@ -697,9 +707,7 @@ def main(argv: list[str] | None = None) -> int:
         if comm.rank == 0:
             print(f"error: {exc}", file=sys.stderr)
         return 2
-    if comm.rank == 0:
-        print(f"report: {path}")
-    return 0
+    return 0 if path is not None or comm.rank != 0 else 1
 
 
 if __name__ == "__main__":
