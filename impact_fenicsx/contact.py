@@ -195,7 +195,7 @@ class TaoQP(LCP):
 
     name = "tao"
 
-    def __init__(self, A, tol, max_it, tao_type="gpcg", prefix="contact_"):
+    def __init__(self, A, tol, max_it, tao_type="tron", prefix="contact_"):
         super().__init__(A, tol, max_it)
         n = self.n
         self.H = PETSc.Mat().createDense((n, n), array=self.As.copy(), comm=PETSc.COMM_SELF)
@@ -247,7 +247,7 @@ class TaoQP(LCP):
             obj.destroy()
 
 
-def make_lcp(kind: str, A: np.ndarray, tol: float, max_it: int, tao_type: str = "gpcg") -> LCP:
+def make_lcp(kind: str, A: np.ndarray, tol: float, max_it: int, tao_type: str = "tron") -> LCP:
     if kind == "tao":
         return TaoQP(A, tol, max_it, tao_type)
     if kind == "pgs":

@@ -112,22 +112,17 @@ class ThesisTrapezoidal(Scheme):
     def __init__(self, V, h, mat: Material, K, D, f, bcs, m: PETSc.Vec | None = None):
         super().__init__(V, h, K, D, f)
         consistent = 1.0 if m is None else 0.0
-        # S = M + h/2 D + h^2/4 K and the explicit part R = M - h/2 D - h^2/4 K of eq. 4.3, each assembled once
+        # S = M + h/2 D + h^2/4 K (eq. 4.3), assembled once as one form
         self.S = _assemble(V, mat, consistent, h * h / 4.0, h / 2.0, bcs, diagonal=1.0)
-        self.R = _assemble(V, mat, consistent, -h * h / 4.0, -h / 2.0, bcs, diagonal=0.0)
         if m is None:
             self.M = ops.assemble_matrix(ops.mass_form(V, mat.density), bcs)
         else:
             self.S.setDiagonal(m, addv=PETSc.InsertMode.ADD_VALUES)
-            self.R.setDiagonal(m, addv=PETSc.InsertMode.ADD_VALUES)
             self.M = None
             self.m = m
         self.c = h * h / 2.0
         self.v_free = K.createVecRight()
-        self.v_prev = K.createVecRight()  # v^{k-1}, for the initial guess
-
-    def start(self) -> None:
-        self.v.copy(self.v_prev)
+        self.dv = K.createVecRight()  # the free velocity increment; the last one is the next initial guess
 
     def mass_mult(self, x, y):
         if self.M is not None:
@@ -136,26 +131,28 @@ class ThesisTrapezoidal(Scheme):
             y.pointwiseMult(self.m, x)
 
     def free_step(self, ksp: PETSc.KSP) -> PETSc.Vec:
+        """Eq. 4.3 without the contact force, solved for the increment dv = v_free - v^k:
+        S dv = h f - h K (u^k + h/2 v^k) - h D v^k (the same system; the small increment keeps the solver's
+        relative tolerance relative to the change, not to the rigid-body velocity)."""
         h = self.h
-        # rhs = (M - h/2 D - h^2/4 K) v - h K u + h f   (eq. 4.3 without the contact force)
-        self.R.mult(self.v, self.rhs)
-        self.K.mult(self.u, self.tmp)
-        self.rhs.axpy(-h, self.tmp)
+        self.tmp.waxpy(h / 2.0, self.v, self.u)
+        self.K.mult(self.tmp, self.rhs)
+        self.rhs.scale(-h)
+        if self.D is not None:
+            self.D.mult(self.v, self.tmp)
+            self.rhs.axpy(-h, self.tmp)
         if self.f is not None:
             self.rhs.axpy(h, self.f)
-        # initial guess for an iterative solver: v^k extrapolated linearly, 2 v^k - v^{k-1}
-        self.v_free.waxpy(-1.0, self.v_prev, self.v)
-        self.v_free.aypx(1.0, self.v)
-        ksp.solve(self.rhs, self.v_free)
+        ksp.solve(self.rhs, self.dv)
+        self.v_free.waxpy(1.0, self.dv, self.v)
         # u_free = u + h/2 (v + v_free)   (eq. 2.20)
-        self.u_free.waxpy(1.0, self.v, self.v_free)
-        self.u_free.aypx(h / 2.0, self.u)
+        self.u_free.waxpy(h, self.v, self.u)
+        self.u_free.axpy(h / 2.0, self.dv)
         return self.u_free
 
     def correct(self, y: PETSc.Vec | None) -> None:
         """u^{k+1} = u_free + h^2/2 y, v^{k+1} = v_free + h y."""
         self.u.copy(self.u_old)
-        self.v.copy(self.v_prev)
         self.u_free.copy(self.u)
         self.v_free.copy(self.v)
         if y is not None:
@@ -169,8 +166,7 @@ class ThesisTrapezoidal(Scheme):
     def destroy(self):
         super().destroy()
         self.v_free.destroy()
-        self.v_prev.destroy()
-        self.R.destroy()
+        self.dv.destroy()
         if self.M is not None:
             self.M.destroy()
 
@@ -200,6 +196,7 @@ class RedistributedNewmark(Scheme):
         self.S = S
         self.c = 1.0
         self.Ma = K.createVecRight()  # M a^k, the inertial force (0 on massless dofs)
+        self.d = K.createVecRight()
 
     def start(self) -> None:
         if self.f is not None:
@@ -209,20 +206,19 @@ class RedistributedNewmark(Scheme):
         y.pointwiseMult(self.m, x)
 
     def free_step(self, ksp: PETSc.KSP) -> PETSc.Vec:
+        """Newmark's predictor-corrector form of S u^{k+1} = M (4/h^2 u + 4/h v + a) + D (2/h u + v) + f,
+        solved for the increment d = u_free - (u^k + h v^k): S d = M a^k + f - K (u^k + h v^k) - D v^k."""
         h = self.h
-        # rhs = M (4/h^2 u + 4/h v) + M a + D (2/h u + v) + f
-        self.tmp.waxpy(h, self.v, self.u)  # u + h v
-        self.rhs.pointwiseMult(self.m, self.tmp)
-        self.rhs.scale(4.0 / (h * h))
-        self.rhs.axpy(1.0, self.Ma)
+        self.tmp2.waxpy(h, self.v, self.u)  # u + h v
+        self.K.mult(self.tmp2, self.rhs)
+        self.rhs.aypx(-1.0, self.Ma)
         if self.D is not None:
-            self.tmp2.waxpy(2.0 / h, self.u, self.v)
-            self.D.mult(self.tmp2, self.tmp)
-            self.rhs.axpy(1.0, self.tmp)
+            self.D.mult(self.v, self.tmp)
+            self.rhs.axpy(-1.0, self.tmp)
         if self.f is not None:
             self.rhs.axpy(1.0, self.f)
-        self.u_free.waxpy(h, self.v, self.u)  # initial guess: u + h v
-        ksp.solve(self.rhs, self.u_free)
+        ksp.solve(self.rhs, self.d)  # the last increment is the initial guess
+        self.u_free.waxpy(1.0, self.d, self.tmp2)
         return self.u_free
 
     def correct(self, y: PETSc.Vec | None) -> None:
@@ -251,3 +247,4 @@ class RedistributedNewmark(Scheme):
     def destroy(self):
         super().destroy()
         self.Ma.destroy()
+        self.d.destroy()

@@ -179,7 +179,7 @@ class ContactConfig:
 
     scheme: str = _key(STR, "redistributed", choices=("thesis", "redistributed", "redistributed_newmark"))
     solver: str = _key(STR, "tao", choices=("tao", "pgs"))
-    tao_type: str = _key(STR, "gpcg", choices=("gpcg", "bnls", "tron", "blmvm", "bqpip", "bncg"))
+    tao_type: str = _key(STR, "tron", choices=("gpcg", "bnls", "tron", "blmvm", "bqpip", "bncg"))
     tol: float = _key(FLOAT, 1e-10, gt=0.0, lt=1.0)  # 1, LCP tolerance relative to the largest free gap
     max_it: int = _key(INT, 500, ge=1)  # iterations
     candidate_factor: float = _key(FLOAT, 3.0, ge=1.0, le=100.0)  # 1, times the predicted Hertz radius

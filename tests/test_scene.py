@@ -9,6 +9,7 @@ import tomllib
 import pytest
 
 from impact_fenicsx.scene import (
+    DEFAULT_CFL,
     DEFAULT_SCENE,
     BallConfig,
     Scene,
@@ -48,16 +49,16 @@ def test_defaults_from_minimal_file(tmp_path):
     m = s.mesh
     assert (m.size_contact, m.size_far, m.refine_radius, m.degree) == (40e-6, 1e-3, None, 1)
     assert (s.time.dt, s.time.cfl, s.time.end, s.time.max_steps) == (None, None, None, 10_000_000)
-    assert s.time_step == pytest.approx(40e-6 / (4 * b.wave_speed), rel=1e-15)
+    assert s.time_step == pytest.approx(DEFAULT_CFL["redistributed"] * 40e-6 / b.wave_speed, rel=1e-15)
     assert (s.viscosity.lambda_v, s.viscosity.mu_v) == (0.0, 0.0)
     c = s.contact
-    assert (c.scheme, c.solver, c.tao_type, c.tol, c.max_it) == ("redistributed", "tao", "gpcg", 1e-12, 500)
+    assert (c.scheme, c.solver, c.tao_type, c.tol, c.max_it) == ("redistributed", "tao", "tron", 1e-10, 500)
     assert (c.candidate_factor, c.energy_tolerance) == (3.0, 1e-3)
     k = s.solver
     assert (k.ksp_type, k.pc_type, k.rtol, k.atol, k.max_it) == ("cg", "jacobi", 1e-10, 1e-50, 10000)
     assert k.petsc_options()["step_ksp_type"] == "cg"
     o = s.output
-    assert (o.xdmf, o.every, o.history_every, o.fields, o.report) == (False, 50, 1, (), False)
+    assert (o.xdmf, o.every, o.history_every, o.fields, o.report) == (False, 50, None, (), False)
     assert (o.checkpoint_every, o.directory) == (None, "runs/tiny")
     assert (s.stress.enabled, s.stress.recovery, s.stress.every) == (False, "quadrature", 10)
     assert s.impact_speed == 2.0
