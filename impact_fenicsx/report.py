@@ -89,6 +89,14 @@ class RunData:
         sn = self.folder / "stress_snapshots.npz"
         self.stress = read_csv(sh) if sh.exists() else None
         self.snapshots = dict(np.load(sn, allow_pickle=False)) if sn.exists() else None
+        rc = self.folder / "stress_recovery_comparison.csv"
+        self.recoveries = []  # (time, method, max shear, r, z, max von Mises, yield volume, Perzyna rate)
+        if rc.exists():
+            import csv
+
+            with open(rc, encoding="utf-8") as fh:
+                rows = list(csv.reader(fh))[1:]
+            self.recoveries = [(float(r[0]), r[1], *map(float, r[2:])) for r in rows]
 
     def snapshot(self, target: float):
         """(time, sigma (n, 4), contact force, contact radius) of the snapshot taken for `target`, or None."""
@@ -640,6 +648,25 @@ def _header(run: RunData) -> tuple[str, list[str]]:
     return title, lines
 
 
+def recovery_rows(run: RunData) -> list[tuple[str, ...]]:
+    """(time, method, max shear, its depth, max von Mises, yield volume, mu dEp/dt) at the compared times."""
+    if not run.recoveries:
+        return []
+    times = sorted({r[0] for r in run.recoveries})
+    pick = {times[-1]}  # Hertz's maximum compression (the last compared time)
+    pick |= {min(times, key=lambda t: abs(t - 5e-6))}
+    out = []
+    for t, method, tau, r, z, vm, vol, rate in run.recoveries:
+        if t in pick:
+            out.append((f"{t * US:.2f} us", method, _fmt(tau, "GPa", 1e-9), _fmt(z + run.radius, "mm", 1e3),
+                        _fmt(vm, "GPa", 1e-9), _fmt(vol, "mm^3", 1e9), _fmt(rate, "J Pa")))
+    return out
+
+
+RECOVERY_HEADER = ("time", "recovery", "max shear", "its depth", "max von Mises", "volume above yield",
+                   "mu dE_p/dt")
+
+
 def _markdown(run, rows, made, notes) -> str:
     title, lines = _header(run)
     out = [f"# {title}", "", *[f"{ln}  " for ln in lines], "", "## Numbers", "",
@@ -647,6 +674,12 @@ def _markdown(run, rows, made, notes) -> str:
     out += [f"| {q} | {a} | {b} | {c} |" for q, a, b, c in rows]
     out += ["", "Hertz: the quasi-static impact (Johnson 11.4); field values at its maximum compression unless "
             "stated. Thesis values as printed (sec. 4.2-4.3).", ""]
+    rec = recovery_rows(run)
+    if rec:
+        out += ["## Stress recovery methods at the same instants", "",
+                "| " + " | ".join(RECOVERY_HEADER) + " |", "|" + " --- |" * len(RECOVERY_HEADER)]
+        out += ["| " + " | ".join(r) + " |" for r in rec]
+        out += ["", f"The summary uses `{run.summary.get('stress_recovery')}`.", ""]
     if notes:
         out += ["## Notes", "", *[f"- {n}" for n in notes], ""]
     out += ["## Figures", ""]
@@ -665,6 +698,12 @@ def _html(run, rows, made, notes) -> str:
              "<tr><th>quantity</th><th>simulation</th><th>Hertz</th><th>thesis (Dill 2016)</th></tr>"]
     parts += [f"<tr><td>{e(q)}</td><td>{e(a)}</td><td>{e(b)}</td><td>{e(c)}</td></tr>" for q, a, b, c in rows]
     parts.append("</table>")
+    rec = recovery_rows(run)
+    if rec:
+        parts += ["<h2>Stress recovery methods at the same instants</h2><table>",
+                  "<tr>" + "".join(f"<th>{e(h)}</th>" for h in RECOVERY_HEADER) + "</tr>"]
+        parts += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rec]
+        parts.append("</table>")
     if notes:
         parts += ["<h2>Notes</h2><ul>", *[f"<li>{e(n)}</li>" for n in notes], "</ul>"]
     parts.append("<h2>Figures</h2>")

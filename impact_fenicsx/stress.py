@@ -47,6 +47,8 @@ HISTORY_COLUMNS = (
     "yield_volume", "perzyna_rate_times_mu", "contact_radius", "contact_force", "yield_volume_tresca",
     "contact_nodes",
 )
+COMPARISON_COLUMNS = ("time", "method", "max_shear", "max_shear_r", "max_shear_z", "max_von_mises",
+                      "yield_volume", "perzyna_rate_times_mu")
 XDMF_FIELDS = ("stress", "max_shear", "von_mises", "contact_pressure")
 #: Wave front level, as a fraction of the far-field P-wave amplitude d |sigma| = dF/dt / (4 pi c_L) of a contact
 #: force rising at the mean Hertz loading rate dF/dt = 2 F_max / t_c (see `wave_front_distance`).
@@ -343,9 +345,15 @@ class StressMonitor:
         self.every = sc.stress.every
         self.dt = sim.plan.dt
         self.recovery = StressRecovery(sim.V, b.lame_lambda, b.lame_mu, sc.stress.recovery)
+        # the other methods, evaluated at the snapshot times only (a few evaluations): how they differ
+        self.others = [StressRecovery(sim.V, b.lame_lambda, b.lame_mu, m)
+                       for m in RECOVERY_METHODS if m != sc.stress.recovery]
+        self.comparison: list[tuple] = []
         self.rows: list[tuple] = []
         self.pressure: list[npt.NDArray[np.float64]] = []
         self.pending = sorted(set(WAVE_TIMES) | set(CONTOUR_TIMES))
+        if sim.plan.hertz:  # Hertz's maximum compression, for the recovery comparison
+            self.pending = sorted({*self.pending, round(0.5 * sim.plan.hertz["contact_time"], 9)})
         self.snapshots: dict[float, dict] = {}
         self.peak = (-math.inf, 0.0, None, 0.0, 0.0)  # (max shear, time, local field, force, radius)
         self.cand_r = np.asarray(sim.cand.r, dtype=float)
@@ -403,6 +411,17 @@ class StressMonitor:
         self.pressure.append(forces / self.cand_w)
         if tau_max[0] > self.peak[0]:
             self.peak = (tau_max[0], t, sigma.copy(), force, a)
+        if snaps:
+            self.comparison.append((t, rec.method, *tau_max, vm_max[0], float(total[0]), float(total[2])))
+            for other in self.others:
+                sig = other.compute(self.sim.scheme.u)
+                o_tau = global_max_at(max_shear(sig), other.points, comm)
+                o_vm = global_max_at(von_mises(sig), other.points, comm)
+                o_loc = np.array([other.weights[von_mises(sig) >= ys].sum(),
+                                  0.5 * np.dot(other.weights, perzyna.plastic_power_density(sig, ys))])
+                o_tot = np.zeros(2)
+                comm.Allreduce(o_loc, o_tot)
+                self.comparison.append((t, other.method, *o_tau, o_vm[0], float(o_tot[0]), float(o_tot[1])))
         for target in snaps:
             self.pending.remove(target)
             self.snapshots[target] = {"time": t, "contact_force": force, "contact_radius": a,
@@ -454,6 +473,7 @@ class StressMonitor:
         if comm.rank == 0:
             from .output import write_csv
 
+            write_csv(self.out / "stress_recovery_comparison.csv", COMPARISON_COLUMNS, self.comparison)
             write_csv(self.out / "stress_history.csv", HISTORY_COLUMNS,
                       [tuple(r[:-1]) + (int(r[-1]),) for r in self.rows])
             snaps = [self.snapshots[t] for t in WAVE_TIMES if t in self.snapshots]
@@ -520,6 +540,8 @@ class StressMonitor:
             "stress_wall_time": self.wall_time + time.perf_counter() - t0,
         }
         self.recovery.destroy()
+        for other in self.others:
+            other.destroy()
         self.wall_time += time.perf_counter() - t0
         log.info("stress (%s): max shear %.4e Pa at t = %.3e s, von Mises %.4e Pa, first yield %s, "
                  "Perzyna int %.4e J Pa s, wave speed %s m/s", self.recovery.method, out["max_shear_stress"],
