@@ -370,6 +370,8 @@ class StressMonitor:
         self.writer = _StressWriter(self.out / "stress.xdmf", self.recovery, sim, fields) if fields else None
         self.xdmf_every = sc.output.every
         self._step = 0
+        self.max_force = 0.0  # N and m, over every step (for Hertz at the simulated peak)
+        self.max_radius = 0.0
         self.wall_time = 0.0
         self._sample(0.0, np.zeros(sim.cand.n))
         self.wall_time = time.perf_counter() - t0
@@ -377,6 +379,10 @@ class StressMonitor:
     # -- sampling --------------------------------------------------------------------------------------
     def observe(self, rep) -> None:
         """Called after every step: sample when due. Collective (all ranks see the same steps)."""
+        self.max_force = max(self.max_force, rep.contact_force)
+        forces = getattr(self.sim, "contact_forces", None)
+        if forces is not None and rep.contact_force > 0:
+            self.max_radius = max(self.max_radius, contact_radius(forces, self.cand_r))
         due = rep.step % self.every == 0
         snaps = [t for t in self.pending if rep.time >= t - 0.5 * self.dt]
         xdmf = self.writer is not None and rep.step % self.xdmf_every == 0
@@ -503,8 +509,7 @@ class StressMonitor:
         mu_lo, mu_hi = perzyna.MU_RANGE
         e0 = float(getattr(self.sim, "energy_initial", 0.0))
         energies = [rate_integral / mu_lo, rate_integral / mu_hi]
-        res = getattr(self.sim, "results", {}) or {}
-        f_max, a_max = res.get("max_contact_force", 0.0), res.get("max_contact_radius", 0.0)
+        f_max, a_max = self.max_force, self.max_radius
         hertz_tau = None
         if f_max > 0 and a_max > 0:
             p0 = 3.0 * f_max / (2.0 * math.pi * a_max**2)

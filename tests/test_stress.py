@@ -259,7 +259,12 @@ def test_monitor_on_the_coarse_drop(tmp_path, method):
     assert len(rows) - 1 == s["stress_samples"]
     snaps = np.load(tmp_path / "stress_snapshots.npz")
     assert snaps["pressure"].shape == (s["stress_samples"], s["ncandidates"])
-    assert len(snaps["snapshot_targets"]) == len(set(stress.WAVE_TIMES) | set(stress.CONTOUR_TIMES))
+    # the wave and contour times, and Hertz's maximum compression (t_c / 2) for the recovery comparison
+    targets = set(snaps["snapshot_targets"].tolist())
+    assert targets == set(stress.WAVE_TIMES) | set(stress.CONTOUR_TIMES) | {round(s["hertz"]["contact_time"] / 2, 9)}
+    with open(tmp_path / "stress_recovery_comparison.csv") as fh:
+        methods = {row[1] for row in list(csv.reader(fh))[1:]}
+    assert methods == set(stress.RECOVERY_METHODS)
     assert (tmp_path / "stress.xdmf").exists() and (tmp_path / "stress.h5").exists()
 
 
