@@ -7,14 +7,18 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 import time
 from pathlib import Path
 
 from mpi4py import MPI
 
-from .output import FieldWriter, OutputError, prepare_run_dir, write_csv, write_json
+import numpy as np
+
+from .output import FieldWriter, OutputError, atomic_write_text, prepare_run_dir, write_csv, write_json
 from .scene import SceneError, load_scene
+from .simulation import CheckpointError
 
 log = logging.getLogger("impact_fenicsx")
 
@@ -68,26 +72,83 @@ def _describe(sim) -> None:
         log.warning("warning: %s", w)
 
 
+class Interrupted(RuntimeError):
+    """The run was stopped by SIGINT/SIGTERM after writing a checkpoint."""
+
+    def __init__(self, message: str, signum: int):
+        super().__init__(message)
+        self.signum = signum
+
+
+class StopControl:
+    """SIGINT/SIGTERM on any rank and periodic checkpoints, agreed by all ranks with one Allreduce a step."""
+
+    def __init__(self, comm: MPI.Comm, every_steps: int | None, every_seconds: float | None):
+        self.comm = comm
+        self.every_steps, self.every_seconds = every_steps, every_seconds
+        self.signum = 0
+        self.last = time.perf_counter()
+        self._flags = np.zeros(2, dtype=np.int64)
+        self._out = np.zeros(2, dtype=np.int64)
+        self._previous = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handler)
+
+    def _handler(self, signum, frame):
+        self.signum = signum
+
+    def poll(self, step: int) -> tuple[int, bool]:
+        """(signal number or 0, checkpoint due). Collective."""
+        due = self.every_steps is not None and step % self.every_steps == 0
+        if self.every_seconds is not None and time.perf_counter() - self.last >= self.every_seconds:
+            due = True
+        self._flags[:] = (self.signum, int(due))
+        self.comm.Allreduce(self._flags, self._out, op=MPI.MAX)
+        if self._out[1]:
+            self.last = time.perf_counter()
+        return int(self._out[0]), bool(self._out[1])
+
+    def restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
 def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = False,
-              quiet: bool = False) -> dict:
+              quiet: bool = False, resume: bool = False) -> dict:
     """Run one scene into the folder `out` and return its summary. Collective.
 
-    On an instability or contact failure the partial history and error.txt are written, no summary.json,
-    and the exception is raised again.
+    With `resume`, continue from out/checkpoint. On SIGINT/SIGTERM the step is finished, a checkpoint is
+    written, the XDMF file is closed and Interrupted is raised. On an instability or contact failure the
+    partial history and error.txt are written, no summary.json, and the exception is raised again.
     """
     from .simulation import HISTORY_COLUMNS, ImpactSimulation
 
     t_start = time.perf_counter()
-    out = prepare_run_dir(Path(out), force, comm)
+    out = Path(out)
+    if resume:
+        if scene.stress.enabled:
+            raise CheckpointError("resuming a run with stress.enabled is not supported yet: the stress "
+                                  "monitor's history is not checkpointed")
+        if not (out / "checkpoint" / "meta.json").exists():
+            raise CheckpointError(f"no checkpoint in {out} (expected {out / 'checkpoint' / 'meta.json'})")
+    else:
+        out = prepare_run_dir(out, force, comm)
+        if comm.rank == 0:
+            atomic_write_text(out / "scene.toml", scene.to_toml())
     sim = ImpactSimulation(scene, comm)
     writer = None
+    stop = StopControl(comm, scene.output.checkpoint_steps, scene.output.checkpoint_seconds)
     try:
+        if resume:
+            sim.load_checkpoint(out)
+            log.info("resumed from %s at step %d (t = %.4e s)", out / "checkpoint", sim.state.k, sim.state.t)
         _describe(sim)
         t_out = 0.0
         if scene.output.xdmf:
             t0 = time.perf_counter()
-            writer = FieldWriter(out / "fields.xdmf", sim.msh, sim.V)
-            writer.write(0.0, displacement=sim.scheme.u, velocity=sim.scheme.v)
+            writer = FieldWriter(out / "fields.xdmf", sim.msh, sim.V, append=resume)
+            if not resume:
+                writer.write(0.0, displacement=sim.scheme.u, velocity=sim.scheme.v)
             t_out += time.perf_counter() - t0
         monitor = None
         if scene.stress.enabled:
@@ -105,6 +166,18 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
             if monitor is not None:
                 monitor.observe(rep)  # samples every stress.every steps and at the snapshot times
             progress.update(rep.step, rep.time)
+            signum, due = stop.poll(rep.step)
+            if signum or due:
+                t0 = time.perf_counter()
+                sim.save_checkpoint(out)
+                t_out += time.perf_counter() - t0
+            if signum:
+                name = signal.Signals(signum).name
+                msg = (f"{name} at step {rep.step} (t = {rep.time:.4e} s): checkpoint written to "
+                       f"{out / 'checkpoint'}; continue with: python3 run.py --resume {out}")
+                if comm.rank == 0:  # also on disk: mpirun may stop forwarding output once signalled
+                    atomic_write_text(out / "interrupted.txt", msg + "\n")
+                raise Interrupted(msg, signum)
         sim.timers["time_loop"] -= t_out
         t0 = time.perf_counter()
         if writer is not None:
@@ -120,9 +193,11 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
                                        ("mesh", "assembly", "contact_setup", "time_loop", "output")}
         summary["lcp_wall_time"] = sim.timers["lcp"]
         summary["wall_time"] = time.perf_counter() - t_start
+        summary["resumed"] = resume
         summary["scene"] = scene.to_dict()
         if comm.rank == 0:
             write_json(out / "summary.json", summary)
+            (out / "interrupted.txt").unlink(missing_ok=True)
         if scene.output.report:
             from .report import build_report
 
@@ -134,13 +209,14 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
             writer.close()
         if comm.rank == 0:
             try:
-                rows = getattr(sim, "history", [])
-                write_csv(out / "history.partial.csv", HISTORY_COLUMNS, rows)
-                (out / "error.txt").write_text(f"{type(exc).__name__}: {exc}\n")
+                write_csv(out / "history.partial.csv", HISTORY_COLUMNS, sim.history)
+                if not isinstance(exc, Interrupted):
+                    (out / "error.txt").write_text(f"{type(exc).__name__}: {exc}\n")
             except OSError:
                 pass
         raise
     finally:
+        stop.restore()
         sim.destroy()
 
 
@@ -170,6 +246,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="run folder (default: output.directory of the scene)")
     p.add_argument("--force", action="store_true", help="overwrite an existing run folder")
     p.add_argument("--quiet", "-q", action="store_true", help="only warnings and errors on the console")
+    p.add_argument("--resume", type=Path, metavar="DIR",
+                   help="continue the interrupted run in DIR from its checkpoint (same scene and rank count)")
     return p
 
 
@@ -183,16 +261,25 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.quiet)
     try:
-        scene = load_scene(args.scene, args.overrides)
+        if args.resume is not None:
+            scene = load_scene(args.resume / "scene.toml", args.overrides)
+            if args.scene is not None and load_scene(args.scene).digest(["output"]) != scene.digest(["output"]):
+                raise SceneError([f"{args.scene} is not the scene of the run in {args.resume}"], str(args.scene))
+        else:
+            scene = load_scene(args.scene, args.overrides)
     except (SceneError, OSError) as exc:
         if comm.rank == 0:
             print(f"error: {exc}", file=sys.stderr)
         return 2
-    out = args.out or Path(scene.output.directory)
+    out = args.resume or args.out or Path(scene.output.directory)
     log.info("impact_fenicsx: scene %s (%s) -> %s", scene.name, scene.source, out)
     try:
-        run_scene(scene, out, comm, args.force, args.quiet)
-    except OutputError as exc:
+        run_scene(scene, out, comm, args.force, args.quiet, resume=args.resume is not None)
+    except Interrupted as exc:
+        if comm.rank == 0:
+            print(f"interrupted: {exc}", file=sys.stderr)
+        return 128 + exc.signum
+    except (OutputError, CheckpointError) as exc:
         if comm.rank == 0:
             print(f"error: {exc}", file=sys.stderr)
         return 3

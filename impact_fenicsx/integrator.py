@@ -55,6 +55,10 @@ class Scheme:
     def start(self) -> None:
         """Called once before the first step, after the initial u and v are set."""
 
+    def state_vectors(self) -> dict[str, PETSc.Vec]:
+        """The vectors that carry the state from step to step (what a checkpoint saves)."""
+        return {"u": self.u, "v": self.v}
+
     # -- energies (J) -------------------------------------------------------------------------------------
     def mass_mult(self, x: PETSc.Vec, y: PETSc.Vec) -> None:
         raise NotImplementedError
@@ -123,6 +127,9 @@ class ThesisTrapezoidal(Scheme):
         self.c = h * h / 2.0
         self.v_free = K.createVecRight()
         self.dv = K.createVecRight()  # the free velocity increment; the last one is the next initial guess
+
+    def state_vectors(self):
+        return {**super().state_vectors(), "dv": self.dv}  # dv: the next initial guess
 
     def mass_mult(self, x, y):
         if self.M is not None:
@@ -197,6 +204,9 @@ class RedistributedNewmark(Scheme):
         self.c = 1.0
         self.Ma = K.createVecRight()  # M a^k, the inertial force (0 on massless dofs)
         self.d = K.createVecRight()
+
+    def state_vectors(self):
+        return {**super().state_vectors(), "Ma": self.Ma, "d": self.d}
 
     def start(self) -> None:
         if self.f is not None:

@@ -99,15 +99,16 @@ class FieldWriter:
     Collective. Close it (or use it as a context manager) so the HDF5 file is complete.
     """
 
-    def __init__(self, path: Path, msh, V, names=("displacement", "velocity")):
+    def __init__(self, path: Path, msh, V, names=("displacement", "velocity"), append: bool = False):
         from dolfinx import fem, io
 
         self.path = path
         try:
-            self.file = io.XDMFFile(msh.comm, str(path), "w")
+            self.file = io.XDMFFile(msh.comm, str(path), "a" if append else "w")
         except RuntimeError as exc:
             raise OutputError(f"cannot open {path} for writing: {exc}") from exc
-        self.file.write_mesh(msh)
+        if not append:
+            self.file.write_mesh(msh)
         self.functions = {}
         for name in names:
             fn = fem.Function(V, name=name)

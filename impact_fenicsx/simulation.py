@@ -12,10 +12,15 @@ the same branches. Units are SI.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import logging
 import math
+import os
+import shutil
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
@@ -53,6 +58,40 @@ class StepReport:
     separated: bool
 
 
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing, unreadable or does not match the run that wants to resume from it."""
+
+
+@dataclass
+class LoopState:
+    """Everything the time loop accumulates (SI units); saved whole in a checkpoint."""
+
+    lam: np.ndarray  # nodal contact forces, N
+    g: np.ndarray  # gaps, m
+    end: float | None  # end time, s (None until the ball separates, when time.end is not given)
+    k: int = 0
+    t: float = 0.0
+    contact_work: float = 0.0  # J, work of the contact forces on the ball
+    dissipated: float = 0.0  # J, viscous dissipation
+    max_penetration: float = 0.0
+    max_force: float = 0.0
+    max_force_time: float = 0.0
+    max_radius: float = 0.0
+    max_indentation: float = 0.0
+    max_rel_increase: float = 0.0
+    worst_lcp_residual: float = 0.0
+    worst_ksp_residual: float = 0.0
+    had_contact: bool = False
+    last_positive: tuple | None = None  # (t_prev, F_prev, t, F) of the last step with force
+    prev_force: float = 0.0
+    separated_at: float | None = None
+    ksp_iterations: int = 0
+    lcp_iterations: int = 0
+    lcp_solves: int = 0
+    end_reason: str = "end time"
+    history: list = field(default_factory=list)
+
+
 @dataclass
 class RunPlan:
     """Quantities derived from the scene before any work: reference Hertz values, mesh sizes, dt, end."""
@@ -86,6 +125,22 @@ def plan_run(scene) -> RunPlan:
     if scene.gravity > 0:
         a_static, _, _ = static_contact(b.mass * scene.gravity, b.radius, e_star)
         a_ref = max(a_ref, a_static)
+    # checks of the scene against what the discretisation can do (measured by benchmarks/stability.py)
+    if scene.mesh.degree != 1 and scene.contact.scheme != "thesis":
+        raise ValueError(f"mesh.degree = {scene.mesh.degree} needs contact.scheme = 'thesis' (got "
+                         f"{scene.contact.scheme!r}): the redistributed lumped mass exists for P1 only")
+    if scene.mesh.degree == 1 and b.poisson_ratio > 0.45:
+        warnings.append(
+            f"ball.poisson_ratio = {b.poisson_ratio:g} with P1 elements: linear triangles lock as nu -> 1/2, "
+            "the ball comes out too stiff and the contact too short (measured on the 160 um rubber drop: "
+            "contact time -4.9 % against Hertz at nu = 0.49, -16 % at 0.499). Use mesh.degree = 2 with "
+            "contact.scheme = 'thesis' (-2.0 % at both)")
+    if a_ref < 2.0 * scene.mesh.size_contact:
+        warnings.append(
+            f"the Hertz contact radius {a_ref:.3e} m spans fewer than 2 elements of mesh.size_contact = "
+            f"{scene.mesh.size_contact:.3e} m: the contact is under-resolved and its force and duration are "
+            "off (measured: contact time -5 % at a = 0.56 size_contact, -49 % at 0.16); use "
+            "mesh.size_contact <= a/4")
     a_ref = max(a_ref, 2.0 * scene.mesh.size_contact)
     cand = min(scene.contact.candidate_factor * a_ref, 0.9 * b.radius)
     refine = scene.mesh.refine_radius
@@ -124,6 +179,7 @@ class ImpactSimulation:
                        "lcp": 0.0}
         self.plan = plan_run(scene)
         self.warnings = list(self.plan.warnings)
+        self.state: LoopState | None = None
         self._setup()
 
     # ------------------------------------------------------------------------------------------ set-up
@@ -224,17 +280,26 @@ class ImpactSimulation:
         return kin + el + grav, kin, el
 
     # ------------------------------------------------------------------------------------------ time loop
+    def _new_state(self) -> LoopState:
+        n = self.cand.n
+        st = LoopState(lam=np.zeros(n), g=self.cand.phi0.copy(), end=self.plan.end)
+        return st
+
     def steps(self):
-        """Advance to the end of the run, yielding a StepReport after every step. Collective."""
+        """Advance to the end of the run, yielding a StepReport after every step. Collective.
+
+        Everything the loop accumulates lives in `self.state` (a LoopState), so a checkpoint can save it and
+        a resumed run continues exactly where the interrupted one stopped.
+        """
         sc, plan = self.scene, self.plan
         s, cand, lcp = self.scheme, self.cand, self.lcp
+        if self.state is None:
+            self.state = self._new_state()
+            s.start()
+        st = self.state
         h = plan.dt
         n = cand.n
-        lam = np.zeros(n)
         lam_new = np.zeros(n)
-        g = cand.phi0.copy()
-        self.contact_forces, self.gaps = lam, g
-        s.start()
         q = np.zeros(n)
         g_new = np.zeros(n)
         Ylocal = self.Y
@@ -244,59 +309,38 @@ class ImpactSimulation:
         e_scale = E0 if E0 > 0 else self.mass * max(sc.gravity, 1e-30) * sc.mesh.size_contact
         tol_e = sc.contact.energy_tolerance
         every = sc.output.history_every or plan.history_every
-        rows = []
-        self.history = rows
-        contact_work = 0.0
-        dissipated = 0.0
-        max_pen = 0.0
-        max_force = 0.0
-        max_force_time = 0.0
-        max_radius = 0.0
-        max_indent = 0.0
-        max_rel_increase = 0.0
-        worst_residual = 0.0
-        worst_ksp_residual = 0.0
-        had_contact = False
-        last_positive = None  # (t_prev, F_prev, t, F) of the last step with force
-        separated_at = None
-        end = plan.end
         max_steps = sc.time.max_steps
-        ksp_total = 0
-        lcp_total = 0
-        lcp_solves = 0
-        u_cm = 0.0
         spacing = np.diff(cand.r)
         radius_edge = np.append(cand.r[:-1] + 0.5 * spacing, cand.r[-1])
-        prev_force = 0.0
+        self.contact_forces, self.gaps = st.lam, st.g
         t_loop = time.perf_counter()
-        k = 0
-        t = 0.0
-        self.end_reason = "end time"
         while True:
-            if end is not None and t >= end * (1 - 1e-12):
+            t = st.t
+            if st.end is not None and t >= st.end * (1 - 1e-12):
                 break
-            if end is None and t >= plan.max_end:
+            if st.end is None and t >= plan.max_end:
                 self.warnings.append(f"the ball had not separated from the floor after {t:.4e} s "
                                      f"({plan.max_end / plan.hertz['contact_time']:.1f} Hertz contact times)")
-                self.end_reason = "no separation"
+                st.end_reason = "no separation"
                 break
-            if k >= max_steps:
+            if st.k >= max_steps:
                 self.warnings.append(f"stopped at time.max_steps = {max_steps} before the end")
-                self.end_reason = "max_steps"
+                st.end_reason = "max_steps"
                 break
-            k += 1
-            t = k * h
+            st.k += 1
+            k = st.k
+            st.t = t = k * h
             u_free = s.free_step(self.ksp)
-            reason = self.ksp.getConvergedReason()
-            if reason <= 0:
+            if self.ksp.getConvergedReason() <= 0:
                 check_ksp(self.ksp, f"step {k} (t = {t:.4e} s)")
             its = self.ksp.getIterationNumber()
-            ksp_total += its
-            worst_ksp_residual = max(worst_ksp_residual, self.ksp.getResidualNorm())
+            st.ksp_iterations += its
+            st.worst_ksp_residual = max(st.worst_ksp_residual, self.ksp.getResidualNorm())
             cand.gaps(u_free.array, out=q)
             if not np.isfinite(q).all():
                 raise InstabilityError(f"{s.name} scheme: NaN/Inf in the displacement at step {k} "
                                        f"(t = {t:.4e} s); try a smaller time.dt or contact.scheme")
+            lam = st.lam
             lcp_its = 0
             residual = 0.0
             if q.min() > 0.0 and not lam.any():
@@ -304,76 +348,74 @@ class ImpactSimulation:
                 g_new[:] = q
             else:
                 t_l = time.perf_counter()
-                lam_new[:] = lam
+                lam_new[:] = lam  # warm start
                 res = lcp.solve(q, lam_new)
                 lcp_its, residual = res.iterations, res.residual
                 np.dot(self.A, lam_new, out=g_new)
                 g_new += q
                 self.timers["lcp"] += time.perf_counter() - t_l
-                lcp_total += lcp_its
-                lcp_solves += 1
+                st.lcp_iterations += lcp_its
+                st.lcp_solves += 1
             active = np.flatnonzero(lam_new > 0.0)
             if active.size:
-                y.array[:] = Ylocal[:, active] @ lam_new[active]
+                y.array[:] = Ylocal[:, active] @ lam_new[active]  # the precomputed responses, no second solve
                 s.correct(y)
             else:
                 s.correct(None)
-            contact_work += s.contact_work(lam, lam_new, g, g_new)
-            dissipated += s.viscous_power_step(s.u_old)
+            st.contact_work += s.contact_work(lam, lam_new, st.g, g_new)
+            st.dissipated += s.viscous_power_step(s.u_old)
             force = float(lam_new.sum())
             if active.size:
-                had_contact = True
+                st.had_contact = True
                 if active[-1] == n - 1:
                     raise ContactError(
                         f"the contact reached the edge of the candidate set (r = {cand.r[-1]:.4e} m) at step {k} "
                         f"(t = {t:.4e} s): contact forces would be lost. Raise contact.candidate_factor "
                         f"(now {sc.contact.candidate_factor})")
                 radius = float(radius_edge[active[-1]])
-                max_radius = max(max_radius, radius)
-                if force > max_force:
-                    max_force, max_force_time = force, t
+                st.max_radius = max(st.max_radius, radius)
+                if force > st.max_force:
+                    st.max_force, st.max_force_time = force, t
             else:
                 radius = 0.0
             pen = max(0.0, -float(g_new.min()))
-            max_pen = max(max_pen, pen)
-            worst_residual = max(worst_residual, residual)
+            st.max_penetration = max(st.max_penetration, pen)
+            st.worst_lcp_residual = max(st.worst_lcp_residual, residual)
             if pen > 1e-3 * sc.mesh.size_contact:
                 raise InstabilityError(
                     f"{s.name} scheme: contact certificate failed at step {k} (t = {t:.4e} s): penetration "
                     f"{pen:.3e} m; the LCP did not hold the nodes above the floor. Try a smaller time.dt, "
                     "a tighter contact.tol or another contact.solver")
-            lam, lam_new = lam_new, lam
-            g, g_new = g_new, g
-            self.contact_forces, self.gaps = lam, g  # current nodal forces (N) and gaps (m), for monitors
+            st.lam[:] = lam_new
+            st.g[:] = g_new
 
             u_cm = self.mz.dot(s.u) / self.mass
-            max_indent = max(max_indent, -u_cm)
+            st.max_indentation = max(st.max_indentation, -u_cm)
             if force > 0.0:
-                last_positive = (t - h, prev_force, t, force) if k > 1 else (0.0, 0.0, t, force)
-            prev_force = force
+                st.last_positive = (t - h, st.prev_force, t, force)
+            st.prev_force = force
             separated = False
-            if had_contact and force == 0.0:
-                v_cm = self.mz.dot(s.v) / self.mass
-                if v_cm > 0.0:
+            if st.had_contact and force == 0.0:
+                if self.mz.dot(s.v) > 0.0:
                     separated = True
-                    if separated_at is None:
-                        separated_at = t
-                        if end is None:
-                            end = t + plan.margin
-            elif force > 0.0 and separated_at is not None:
-                separated_at = None  # contact resumed
+                    if st.separated_at is None:
+                        st.separated_at = t
+                        if st.end is None:
+                            st.end = t + plan.margin
+            elif force > 0.0 and st.separated_at is not None:
+                st.separated_at = None  # contact resumed
                 if sc.time.end is None:
-                    end = None
+                    st.end = None
 
-            if k % every == 0 or separated_at == t:
+            if k % every == 0 or st.separated_at == t:
                 E, kin, el = self._energies()
                 rel = (E - E0) / e_scale
-                max_rel_increase = max(max_rel_increase, rel)
-                ledger = (E + dissipated - contact_work - E0) / e_scale
-                cert = certificate(lam, g, residual)
-                rows.append((t, force, int(active.size), radius, kin, el, dissipated, contact_work, E, ledger,
-                             self.mz.dot(s.v) / self.mass, -u_cm, cert.min_gap, cert.min_force,
-                             cert.max_complementarity, residual, lcp_its, its))
+                st.max_rel_increase = max(st.max_rel_increase, rel)
+                ledger = (E + st.dissipated - st.contact_work - E0) / e_scale
+                cert = certificate(st.lam, st.g, residual)
+                st.history.append((t, force, int(active.size), radius, kin, el, st.dissipated, st.contact_work,
+                                   E, ledger, self.mz.dot(s.v) / self.mass, -u_cm, cert.min_gap,
+                                   cert.min_force, cert.max_complementarity, residual, lcp_its, its))
                 if rel > tol_e:
                     raise InstabilityError(
                         f"{s.name} scheme: energy grew by {rel:.3e} of the initial energy at step {k} "
@@ -381,25 +423,88 @@ class ImpactSimulation:
                         f"contact.energy_tolerance = {tol_e:g}. Likely cure: a smaller time.dt, or "
                         "contact.scheme = 'redistributed'")
             yield StepReport(k, t, force, int(active.size), bool(active.size), separated)
+        self.timers["time_loop"] += time.perf_counter() - t_loop
 
-        self.timers["time_loop"] = time.perf_counter() - t_loop - self.timers.get("output_in_loop", 0.0)
-        self.nsteps = k
-        self.final_time = t
-        self.results = dict(
-            max_contact_force=max_force, max_force_time=max_force_time, max_contact_radius=max_radius,
-            max_indentation=max_indent, max_penetration=max_pen, energy_max_rel_increase=max_rel_increase,
-            contact_work=contact_work, dissipated=dissipated, worst_lcp_residual=worst_residual,
-            worst_ksp_residual=worst_ksp_residual, ksp_iterations=ksp_total, lcp_iterations=lcp_total,
-            lcp_solves=lcp_solves, last_positive=last_positive, separated_at=separated_at,
-            had_contact=had_contact,
-        )
+    @property
+    def history(self) -> list[tuple]:
+        """The history rows so far (HISTORY_COLUMNS)."""
+        return self.state.history if self.state is not None else []
+
+    # ------------------------------------------------------------------------------------------ checkpoints
+    def _checkpoint_vectors(self) -> dict[str, PETSc.Vec]:
+        return self.scheme.state_vectors()
+
+    def save_checkpoint(self, folder: Path) -> None:
+        """Write the state atomically to folder/checkpoint (one npz per rank and meta.json). Collective.
+
+        Holds u, v and the scheme's other state vectors, the contact forces and gaps, the step, the time, the
+        accumulated energies, maxima and history, the warnings, the scene digest and the mesh key.
+        """
+        final = folder / "checkpoint"
+        tmp = folder / "checkpoint.tmp"
+        comm = self.comm
+        if comm.rank == 0:
+            shutil.rmtree(tmp, ignore_errors=True)
+            tmp.mkdir(parents=True)
+        comm.Barrier()
+        arrays = {name: vec.array_r.copy() for name, vec in self._checkpoint_vectors().items()}
+        lo, hi = self.V.dofmap.index_map.local_range
+        arrays["_owned_nodes"] = np.array([lo, hi])
+        np.savez(tmp / f"rank{comm.rank}.npz", **arrays)
+        comm.Barrier()
+        if comm.rank == 0:
+            st = dataclasses.asdict(self.state)
+            st["lam"] = self.state.lam.tolist()
+            st["g"] = self.state.g.tolist()
+            meta = {"scene_digest": self.scene.digest(exclude=["output", "time.end"]),
+                    "mesh_key": self.mesh_parameters.key(), "ranks": comm.size, "state": st,
+                    "warnings": self.warnings, "timers": self.timers, "energy_initial": self.energy_initial}
+            (tmp / "meta.json").write_text(json.dumps(meta))
+            old = folder / "checkpoint.old"
+            shutil.rmtree(old, ignore_errors=True)
+            if final.exists():
+                os.replace(final, old)
+            os.replace(tmp, final)
+            shutil.rmtree(old, ignore_errors=True)
+        comm.Barrier()
+
+    def load_checkpoint(self, folder: Path) -> None:
+        """Restore the state written by save_checkpoint; refuse a different scene, mesh or rank count."""
+        path = folder / "checkpoint"
+        meta = json.loads((path / "meta.json").read_text())
+        digest = self.scene.digest(exclude=["output", "time.end"])
+        problems = []
+        if meta["scene_digest"] != digest:
+            problems.append("the scene differs from the one the checkpoint was written with")
+        if meta["mesh_key"] != self.mesh_parameters.key():
+            problems.append(f"the mesh differs (checkpoint {meta['mesh_key']}, now {self.mesh_parameters.key()})")
+        if meta["ranks"] != self.comm.size:
+            problems.append(f"the checkpoint was written by {meta['ranks']} ranks, this run has {self.comm.size}")
+        if problems:
+            raise CheckpointError(f"cannot resume from {path}: " + "; ".join(problems))
+        data = np.load(path / f"rank{self.comm.rank}.npz")
+        lo, hi = self.V.dofmap.index_map.local_range
+        if not np.array_equal(data["_owned_nodes"], [lo, hi]):
+            raise CheckpointError(f"cannot resume from {path}: the mesh partition differs")
+        for name, vec in self._checkpoint_vectors().items():
+            vec.array[:] = data[name]
+        st = meta["state"]
+        st["lam"] = np.array(st["lam"])
+        st["g"] = np.array(st["g"])
+        st["history"] = [tuple(r) for r in st["history"]]
+        st["last_positive"] = tuple(st["last_positive"]) if st["last_positive"] else None
+        self.state = LoopState(**st)
+        self.warnings[:] = meta["warnings"]
+        self.energy_initial = meta["energy_initial"]
+        for key in ("mesh", "assembly", "contact_setup", "time_loop", "output", "lcp"):
+            self.timers[key] = meta["timers"].get(key, 0.0) + (self.timers[key] if key != "time_loop" else 0.0)
 
     # ------------------------------------------------------------------------------------------ results
     def contact_time(self) -> float | None:
         """Time from first contact (t = 0) to the release, with the last force interval extrapolated to zero
         linearly in F^(2/3) (Hertz: F ~ delta^(3/2), delta linear in t at release)."""
-        lp = self.results["last_positive"]
-        if lp is None or self.results["separated_at"] is None:
+        lp = self.state.last_positive
+        if lp is None or self.state.separated_at is None:
             return None
         t0, f0, t1, f1 = lp
         a0, a1 = f0 ** (2 / 3), f1 ** (2 / 3)
@@ -409,43 +514,56 @@ class ImpactSimulation:
 
     def summary(self) -> dict:
         """The run's numbers for summary.json (SI units)."""
-        r = self.results
+        r = self.state
+        # post-run warnings: the peak strain, from the measured indentation through Hertz (p0 / E* =
+        # 2 a / (pi R), a = sqrt(R delta)); beyond 0.1 the neglected quadratic part of the strain is 5 % of it
+        delta = max(r.max_indentation, 0.0)
+        strain = 2.0 / math.pi * math.sqrt(delta / self.scene.ball.radius)
+        if strain > 0.1:
+            text = (f"peak strain about {strain:.2f} (2 a / (pi R) with a = sqrt(R delta) = "
+                    f"{math.sqrt(self.scene.ball.radius * delta):.3e} m from the measured maximum indentation "
+                    f"{delta:.3e} m): beyond 0.1, small-strain (linear) elasticity no longer holds and the "
+                    "results are qualitative")
+            if text not in self.warnings:
+                self.warnings.append(text)
+                log.warning("warning: %s", text)
         E_final = self._energies()[0]
         rebound = self.mz.dot(self.scheme.v) / self.mass
         v0 = self.plan.impact_speed
+        separated = r.separated_at is not None
         out = {
             "contact_time": self.contact_time(),
-            "max_contact_force": r["max_contact_force"],
-            "max_contact_force_time": r["max_force_time"],
-            "max_contact_radius": r["max_contact_radius"],
-            "max_indentation": r["max_indentation"],
-            "rebound_speed": rebound if r["separated_at"] is not None else None,
-            "restitution": (rebound / v0) if (r["separated_at"] is not None and v0 > 0) else None,
+            "max_contact_force": r.max_force,
+            "max_contact_force_time": r.max_force_time,
+            "max_contact_radius": r.max_radius,
+            "max_indentation": r.max_indentation,
+            "rebound_speed": rebound if separated else None,
+            "restitution": (rebound / v0) if (separated and v0 > 0) else None,
             "impact_speed": v0,
             "energy_initial": self.energy_initial,
             "energy_final": E_final,
-            "energy_max_rel_increase": r["energy_max_rel_increase"],
-            "energy_dissipated_viscous": r["dissipated"],
-            "energy_contact_work": r["contact_work"],
-            "max_penetration": r["max_penetration"],
-            "worst_lcp_residual": r["worst_lcp_residual"],
-            "worst_ksp_residual": r["worst_ksp_residual"],
+            "energy_max_rel_increase": r.max_rel_increase,
+            "energy_dissipated_viscous": r.dissipated,
+            "energy_contact_work": r.contact_work,
+            "max_penetration": r.max_penetration,
+            "worst_lcp_residual": r.worst_lcp_residual,
+            "worst_ksp_residual": r.worst_ksp_residual,
             "hertz": self.plan.hertz,
             "mass": self.mass,
             "ndofs": self.ndofs,
             "ncandidates": self.cand.n,
-            "nsteps": self.nsteps,
+            "nsteps": r.k,
             "dt": self.plan.dt,
             "dt_over_cfl": self.plan.dt / self.plan.cfl_step,
-            "final_time": self.final_time,
-            "end_reason": self.end_reason,
+            "final_time": r.t,
+            "end_reason": r.end_reason,
             "scheme": self.scheme.name,
             "contact_solver": self.lcp.name if not hasattr(self.lcp, "type") else f"tao/{self.lcp.type}",
             "ksp": f"{self.ksp.getType()}/{self.ksp.getPC().getType()}",
-            "ksp_iterations": r["ksp_iterations"],
+            "ksp_iterations": r.ksp_iterations,
             "delassus_ksp_iterations": self.delassus_iterations,
-            "lcp_solves": r["lcp_solves"],
-            "lcp_iterations": r["lcp_iterations"],
+            "lcp_solves": r.lcp_solves,
+            "lcp_iterations": r.lcp_iterations,
             "ranks": self.comm.size,
             "mesh_key": self.mesh_parameters.key(),
             "mesh_generated": bool(self.mesh_generated),

@@ -89,7 +89,7 @@ def test_free_flight_keeps_momentum_and_energy(scheme):
         E1 = sim._energies()[0]
         assert p1 == pytest.approx(p0, rel=1e-10)
         assert E1 == pytest.approx(E0, rel=1e-10)
-        assert sim.mz.dot(sim.scheme.u) / sim.mass == pytest.approx(2.0 * sim.final_time, rel=1e-9)
+        assert sim.mz.dot(sim.scheme.u) / sim.mass == pytest.approx(2.0 * sim.state.t, rel=1e-9)
     finally:
         sim.destroy()
 

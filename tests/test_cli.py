@@ -1,0 +1,134 @@
+"""run.py as a user runs it: output folders, bad scenes, interruption and resume (issue: long runs)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from conftest import REPO, run_python
+
+COARSE = str(REPO / "scenes" / "coarse.toml")
+# the thesis scheme at a small step: about 17 000 steps, several seconds, so that a signal lands mid-run
+LONG = ["--set", "contact.scheme=thesis", "--set", "time.cfl=0.1", "--set", "output.xdmf=true",
+        "--set", "output.every=500"]
+IGNORED = {"wall_time", "lcp_wall_time", "phase_wall_times", "mesh_generated", "resumed"}
+
+
+def _numbers_equal(a: dict, b: dict, rel: float = 1e-12) -> list[str]:
+    bad = []
+    for key, va in a.items():
+        if key in IGNORED:
+            continue
+        vb = b[key]
+        if isinstance(va, float) and isinstance(vb, float):
+            if abs(va - vb) > rel * max(abs(va), abs(vb)):
+                bad.append(f"{key}: {va!r} != {vb!r}")
+        elif isinstance(va, dict):
+            bad += _numbers_equal(va, vb, rel)
+        elif va != vb:
+            bad.append(f"{key}: {va!r} != {vb!r}")
+    return bad
+
+
+def _start(args: list[str], ranks: int) -> subprocess.Popen:
+    cmd = [sys.executable, "run.py", *args]
+    if ranks > 1:
+        cmd = ["mpirun", "-n", str(ranks), *cmd]
+    return subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _kill_mid_run(proc: subprocess.Popen, delay: float = 1.0) -> tuple[str, str]:
+    """Wait until the run starts stepping (it prints the Hertz line), then SIGTERM it after `delay` s."""
+    deadline = time.time() + 300
+    line = ""
+    while "Hertz:" not in line and time.time() < deadline:
+        line = proc.stdout.readline()
+        if not line and proc.poll() is not None:
+            break
+    time.sleep(delay)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=300)
+    return out, err
+
+
+@pytest.mark.subprocess
+@pytest.mark.parametrize("ranks", [1, pytest.param(2, marks=pytest.mark.mpi)])
+def test_sigterm_then_resume_gives_the_uninterrupted_summary(tmp_path, ranks):
+    import h5py
+
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    proc = run_python(["run.py", COARSE, "--out", str(full), "--quiet", *LONG], ranks=ranks)
+    assert proc.returncode == 0, proc.stderr
+    proc = _start([COARSE, "--out", str(killed), *LONG], ranks)
+    _, err = _kill_mid_run(proc)
+    assert proc.returncode != 0
+    note = (killed / "interrupted.txt").read_text()  # mpirun may drop the ranks' last console lines
+    assert "--resume" in note and "checkpoint written" in note
+    if ranks == 1:
+        assert "--resume" in err
+    assert not (killed / "summary.json").exists()  # an interrupted run writes no summary that looks valid
+    # the partial XDMF/HDF5 of the killed run is complete and readable
+    with h5py.File(killed / "fields.h5", "r") as f:
+        frames = list(f["Function/displacement"].keys())
+        assert len(frames) >= 2
+        assert f[f"Function/displacement/{frames[-1]}"].shape[0] > 0
+    proc = run_python(["run.py", "--resume", str(killed), "--quiet"], ranks=ranks)
+    assert proc.returncode == 0, proc.stderr
+    a = json.loads((full / "summary.json").read_text())
+    b = json.loads((killed / "summary.json").read_text())
+    assert b["resumed"] is True
+    assert not (killed / "interrupted.txt").exists()
+    assert _numbers_equal(a, b) == []
+
+
+@pytest.mark.subprocess
+def test_resume_refuses_another_scene_or_rank_count(tmp_path):
+    killed = tmp_path / "killed"
+    proc = _start([COARSE, "--out", str(killed), *LONG], 1)
+    _kill_mid_run(proc, delay=0.5)
+    other = tmp_path / "other.toml"
+    other.write_text((REPO / "scenes" / "coarse.toml").read_text().replace("speed = 2.0", "speed = 3.0"))
+    proc = run_python(["run.py", str(other), "--resume", str(killed)])
+    assert proc.returncode == 2 and "is not the scene of the run" in proc.stderr
+    proc = run_python(["run.py", "--resume", str(killed), "--set", "ball.speed=3.0"])
+    assert proc.returncode == 3 and "the scene differs" in proc.stderr
+
+
+@pytest.mark.subprocess
+def test_existing_run_folder_is_not_overwritten(tmp_path):
+    out = tmp_path / "run"
+    args = ["run.py", COARSE, "--out", str(out), "--quiet", "--set", "time.end=2e-6"]
+    assert run_python(args).returncode == 0
+    before = (out / "summary.json").read_text()
+    proc = run_python(args)
+    assert proc.returncode == 3 and "--force" in proc.stderr and str(out) in proc.stderr
+    assert (out / "summary.json").read_text() == before
+    assert run_python([*args, "--force"]).returncode == 0
+    assert not [p for p in os.listdir(out) if p.startswith(".")]  # no temporary files left behind
+
+
+@pytest.mark.subprocess
+def test_bad_scene_lists_every_error_before_any_work(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[ball]\nradius = -1.0\nradus = 2\n[mesh]\ndegree = 3\n[contact]\nsolver = 'lemke'\n")
+    proc = run_python(["run.py", str(bad), "--out", str(tmp_path / "never")])
+    assert proc.returncode == 2
+    for fragment in ("ball.radius", "-1.0", "did you mean 'ball.radius'", "mesh.degree", "contact.solver"):
+        assert fragment in proc.stderr
+    assert not (tmp_path / "never").exists()
+
+
+@pytest.mark.subprocess
+def test_unwritable_output_folder_is_named(tmp_path):
+    """A folder that cannot be made (here under a regular file, which fails even for root) is an error naming
+    the path, before any work."""
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    target = blocker / "run"
+    proc = run_python(["run.py", COARSE, "--out", str(target), "--set", "time.end=1e-6"])
+    assert proc.returncode == 3 and str(target) in proc.stderr
