@@ -45,7 +45,8 @@ FIGURES = {
     "energy": ("fig_energy.png", "Energies over time (thesis Fig. 4.1)"),
     "force": ("fig_force.png", "Contact force against Hertz's force-time history"),
     "wave": ("fig_stress_wave.png", "Stress wave after impact (thesis Fig. 4.2)"),
-    "pressure": ("fig_pressure_profiles.png", "Contact pressure against Hertz at the simulated radius (Fig. 4.3)"),
+    "pressure": ("fig_pressure_profiles.png",
+                 "Contact pressure against Hertz at the simulated radius (Fig. 4.3)"),
     "pressure_rt": ("fig_pressure_rt.png", "Contact pressure over r and t (thesis Fig. 4.4)"),
     "max_shear": ("fig_max_shear.png", "Maximum shear stress against the yield level (thesis Fig. 4.5)"),
     "contours": ("fig_max_shear_contours.png", "Max shear contours, simulation beside Hertz (Figs. 4.6-4.7)"),
@@ -67,7 +68,8 @@ class RunData:
         summary = self.folder / "summary.json"
         hist = self.folder / "history.csv"
         if not summary.exists() or not hist.exists():
-            raise ReportError(f"{self.folder} is not a finished run folder (needs summary.json and history.csv)")
+            raise ReportError(f"{self.folder} is not a finished run folder "
+                              "(needs summary.json and history.csv)")
         self.summary = json.loads(summary.read_text())
         self.history = read_csv(hist)
         self.scene = self.summary.get("scene", {})
@@ -253,7 +255,8 @@ def fig_max_shear(run: RunData, path: Path) -> None:
     plt = _plt()
     sh = run.stress
     ys = run.yield_strength
-    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True,
+                                  gridspec_kw={"height_ratios": [2, 1]})
     t = sh["time"] * US
     ax.plot(t, sh["max_shear"] / 1e9, label="max shear (Tresca, 1.34)")
     ax.plot(t, sh["max_von_mises"] / 1e9, label="max von Mises (1.35)", alpha=0.8)
@@ -426,7 +429,7 @@ def fig_wave_matplotlib(run: RunData, path: Path) -> None:
 
 
 def render_wave_pyvista(npz_path: str, png_path: str) -> None:
-    """Draw the wave panels with pyvista (needs an X server or off-screen GL). Entry point of the subprocess."""
+    """Draw the wave panels with pyvista (needs an X server or off-screen GL); the subprocess's entry."""
     import pyvista as pv
 
     pv.OFF_SCREEN = True
@@ -435,7 +438,8 @@ def render_wave_pyvista(npz_path: str, png_path: str) -> None:
     pl = pv.Plotter(shape=(1, n), off_screen=True, window_size=(420 * n, 560), border=False)
     for k in range(n):
         pts, cells, vals = data[f"pts{k}"], data[f"cells{k}"], data[f"vals{k}"]
-        xyz = np.column_stack([np.concatenate([pts[:, 0], -pts[:, 0]]), np.concatenate([pts[:, 1], pts[:, 1]]),
+        xyz = np.column_stack([np.concatenate([pts[:, 0], -pts[:, 0]]),
+                               np.concatenate([pts[:, 1], pts[:, 1]]),
                                np.zeros(2 * len(pts))]) * 1e3
         tris = np.vstack([cells, cells + len(pts)])
         faces = np.column_stack([np.full(len(tris), 3), tris]).ravel()
@@ -450,7 +454,8 @@ def render_wave_pyvista(npz_path: str, png_path: str) -> None:
         th = np.linspace(-np.pi / 2, np.pi / 2, 200)
         for rad, color in ((ct, "white"), (front, "red")):
             if math.isfinite(rad) and rad > 0:
-                line = np.column_stack([rad * np.sin(th), -R + rad * np.cos(th), np.full(th.size, 0.01)]) * 1e3
+                line = 1e3 * np.column_stack([rad * np.sin(th), -R + rad * np.cos(th),
+                                              np.full(th.size, 0.01)])
                 inside = np.hypot(line[:, 0], line[:, 1]) <= R * 1e3
                 if inside.sum() > 1:
                     pl.add_lines(line[inside], color=color, width=2, connected=True)
@@ -522,7 +527,8 @@ def comparison_rows(run: RunData) -> list[tuple[str, str, str, str]]:
          _fmt(hz.get("max_contact_force"), "kN", 1e-3), ""),
         ("max contact radius", _fmt(s.get("max_contact_radius"), "mm", 1e3),
          _fmt(hz.get("max_contact_radius"), "mm", 1e3), "0.7 mm (eq. 1.62)"),
-        ("max indentation", _fmt(s.get("max_indentation"), "um", US), _fmt(hz.get("max_indentation"), "um", US), ""),
+        ("max indentation", _fmt(s.get("max_indentation"), "um", US),
+         _fmt(hz.get("max_indentation"), "um", US), ""),
         ("restitution", _fmt(s.get("restitution"), digits=6), "1", ""),
         ("initial energy", _fmt(s.get("energy_initial"), "J"),
          _fmt(0.5 * run.impact.mass * run.impact.speed**2 if run.impact else None, "J"), "0.068 J"),
@@ -542,14 +548,17 @@ def comparison_rows(run: RunData) -> list[tuple[str, str, str, str]]:
         ("max contact pressure", _fmt(p_max, "GPa", 1e-9), _fmt(p0, "GPa", 1e-9), ""),
         ("max shear stress", _fmt(s.get("max_shear_stress"), "GPa", 1e-9), _fmt(h_tau, "GPa", 1e-9),
          "exceeds sigma_y (Fig. 4.5)"),
-        ("  at the simulated peak F, a: 0.31 p0", "", _fmt(s.get("hertz_max_shear_stress_at_peak"), "GPa", 1e-9),
+        ("  at the simulated peak F, a: 0.31 p0", "",
+         _fmt(s.get("hertz_max_shear_stress_at_peak"), "GPa", 1e-9),
          ""),
         ("  its depth below the contact plane", _fmt(s.get("max_shear_stress_depth"), "mm", 1e3),
          _fmt(0.48 * a_h if a_h else None, "mm", 1e3), ""),
-        ("max von Mises stress", _fmt(s.get("max_von_mises_stress"), "GPa", 1e-9), _fmt(h_vm, "GPa", 1e-9), ""),
+        ("max von Mises stress", _fmt(s.get("max_von_mises_stress"), "GPa", 1e-9),
+         _fmt(h_vm, "GPa", 1e-9), ""),
         ("first yield (von Mises >= sigma_y)", _fmt(s.get("first_yield_time"), "us", US),
          _fmt(hertz_first_yield(run), "us", US), "soon after contact"),
-        ("first yield (Tresca, max shear >= sigma_y/2)", _fmt(s.get("first_yield_time_tresca"), "us", US), "", ""),
+        ("first yield (Tresca, max shear >= sigma_y/2)", _fmt(s.get("first_yield_time_tresca"), "us", US),
+         "", ""),
         ("max shear >= sigma_y (thesis's Fig. 4.5 level)",
          _fmt(s.get("max_shear_exceeds_yield_strength_time"), "us", US), "", "yes"),
         ("max volume above yield (von Mises)", _fmt(s.get("yield_volume_max"), "mm^3", 1e9),
@@ -561,7 +570,8 @@ def comparison_rows(run: RunData) -> list[tuple[str, str, str, str]]:
          " .. ".join(_fmt(h_rate / m if h_rate else None, "J") for m in perzyna.MU_RANGE),
          "-0.125 .. -0.0125 J"),
         ("  as a fraction of the initial energy",
-         " .. ".join(_fmt(e, digits=3) for e in (s.get("plastic_energy_fraction_of_initial") or [None, None])),
+         " .. ".join(_fmt(e, digits=3)
+                     for e in (s.get("plastic_energy_fraction_of_initial") or [None, None])),
          "", "-1.8 .. -0.18"),
         ("wave front speed", _fmt(s.get("wave_speed_measured"), "m/s"),
          f"c_L = {run.wave_speed:.0f} m/s", "5625 m/s"),
@@ -633,7 +643,8 @@ def _header(run: RunData) -> tuple[str, list[str]]:
     lines = [
         f"Scene: {sc.get('description', '')}",
         f"Mesh {mesh.get('size_contact', float('nan')) * 1e6:.0f} um at the contact (degree "
-        f"{mesh.get('degree', 1)}), {s.get('ndofs')} dofs; scheme {s.get('scheme')}, dt = {s.get('dt', 0):.4g} s "
+        f"{mesh.get('degree', 1)}), {s.get('ndofs')} dofs; scheme {s.get('scheme')}, "
+        f"dt = {s.get('dt', 0):.4g} s "
         f"({s.get('dt_over_cfl', 0):.3g} h/c_L); {s.get('nsteps')} steps on {s.get('ranks')} rank(s), wall "
         f"{s.get('wall_time', 0):.1f} s.",
     ]
@@ -642,7 +653,7 @@ def _header(run: RunData) -> tuple[str, list[str]]:
                      f"strength {run.yield_strength / 1e9:g} GPa, criterion von Mises (Tresca beside it).")
         spread = s.get("wave_speed_spread")
         if spread:
-            lines.append(f"Wave front: spreading-corrected level d|sigma| at 0.3 of the far-field P amplitude "
+            lines.append("Wave front: spreading-corrected level d|sigma| at 0.3 of the far-field P amplitude "
                          f"of the mean Hertz loading rate, line fit over the snapshots; speed over levels "
                          f"0.1-1.0: {spread[0]:.0f}-{spread[1]:.0f} m/s.")
     return title, lines
@@ -672,8 +683,8 @@ def _markdown(run, rows, made, notes) -> str:
     out = [f"# {title}", "", *[f"{ln}  " for ln in lines], "", "## Numbers", "",
            "| quantity | simulation | Hertz | thesis (Dill 2016) |", "| --- | --- | --- | --- |"]
     out += [f"| {q} | {a} | {b} | {c} |" for q, a, b, c in rows]
-    out += ["", "Hertz: the quasi-static impact (Johnson 11.4); field values at its maximum compression unless "
-            "stated. Thesis values as printed (sec. 4.2-4.3).", ""]
+    out += ["", "Hertz: the quasi-static impact (Johnson 11.4); field values at its maximum compression "
+            "unless stated. Thesis values as printed (sec. 4.2-4.3).", ""]
     rec = recovery_rows(run)
     if rec:
         out += ["## Stress recovery methods at the same instants", "",
@@ -732,7 +743,8 @@ def build_report(out: Path, comm=None) -> Path | None:
 
 def main(argv: list[str] | None = None) -> int:
     """`python3 run.py report DIR`: rebuild the report of a finished run. Returns the exit code."""
-    p = argparse.ArgumentParser(prog="run.py report", description="Rebuild the report of a finished run folder.")
+    p = argparse.ArgumentParser(prog="run.py report",
+                                description="Rebuild the report of a finished run folder.")
     p.add_argument("folder", type=Path, help="run folder (with summary.json and history.csv)")
     args = p.parse_args(argv)
     if not logging.getLogger("impact_fenicsx").handlers:

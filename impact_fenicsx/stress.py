@@ -16,7 +16,7 @@ the lumped 2 pi int phi_i r dx), so maxima, the volume above yield and the Perzy
 over points whatever the method.
 
 Yield (thesis sec. 1.2.3): von Mises, sigma_vM >= sigma_y (eq. 1.35), is the criterion of `first_yield_time`
-and the yield volume, the one the Perzyna projection (1.37) uses; Tresca (eq. 1.34) is max shear >= sigma_y / 2
+and the yield volume, the one the Perzyna projection (1.37) uses; Tresca (eq. 1.34) is max shear >= sigma_y/2
 and is reported beside it, as is the thesis's Fig. 4.5 comparison of the max shear with sigma_y itself.
 
 Stress components are ordered (rr, zz, thetatheta, rz) in the last axis of every array, tension positive, Pa.
@@ -50,8 +50,8 @@ HISTORY_COLUMNS = (
 COMPARISON_COLUMNS = ("time", "method", "max_shear", "max_shear_r", "max_shear_z", "max_von_mises",
                       "yield_volume", "perzyna_rate_times_mu")
 XDMF_FIELDS = ("stress", "max_shear", "von_mises", "contact_pressure")
-#: Wave front level, as a fraction of the far-field P-wave amplitude d |sigma| = dF/dt / (4 pi c_L) of a contact
-#: force rising at the mean Hertz loading rate dF/dt = 2 F_max / t_c (see `wave_front_distance`).
+#: Wave front level, as a fraction of the far-field P-wave amplitude d |sigma| = dF/dt / (4 pi c_L) of a
+#: contact force rising at the mean Hertz loading rate dF/dt = 2 F_max / t_c (see `wave_front_distance`).
 WAVE_LEVEL = 0.3
 #: The levels over which the spread of the measured speed is reported.
 WAVE_LEVEL_SPREAD = (0.1, 1.0)
@@ -306,7 +306,8 @@ def measure_wave_speed(points, times, sigmas, radius: float, levels, far_cut: fl
     return out
 
 
-def wave_level(max_force: float, contact_time: float, wave_speed: float, fraction: float = WAVE_LEVEL) -> float:
+def wave_level(max_force: float, contact_time: float, wave_speed: float,
+               fraction: float = WAVE_LEVEL) -> float:
     """Front level (Pa m): `fraction` of dF/dt / (4 pi c) with the mean Hertz loading rate 2 F_max / t_c.
 
     dF/dt / (4 pi c) is the far-field P amplitude d |sigma| of a point force on a half space (Lamb's
@@ -316,7 +317,7 @@ def wave_level(max_force: float, contact_time: float, wave_speed: float, fractio
 
 
 def fit_wave_speed(times: npt.ArrayLike, distances: npt.ArrayLike) -> tuple[float, float]:
-    """Least-squares line d = d0 + c t through the front positions: (c in m/s, d0 in m); NaN below 2 points."""
+    """Least-squares line d = d0 + c t through the front positions: (c in m/s, d0 in m); NaN below 2."""
     t = np.asarray(times, dtype=float)
     d = np.asarray(distances, dtype=float)
     ok = np.isfinite(d)
@@ -463,7 +464,7 @@ class StressMonitor:
 
     # -- the end ---------------------------------------------------------------------------------------
     def finish(self) -> dict:
-        """Write stress_history.csv and stress_snapshots.npz (rank 0); return the summary fields. Collective."""
+        """Write stress_history.csv, stress_snapshots.npz (rank 0); return the summary fields. Collective."""
         t0 = time.perf_counter()
         comm = self.comm
         _, t_peak, sig_peak, f_peak, a_peak = self.peak

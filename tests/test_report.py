@@ -93,4 +93,5 @@ def test_hertz_p0():
     assert report.hertz_p0(1.0, 1.0) == pytest.approx(3 / (2 * math.pi), rel=1e-15)
     assert report.hertz_p0(1.0, 0.0) == 0.0
     h = hertz.HertzImpact.thesis_case()
-    assert report.hertz_p0(h.max_contact_force, h.max_contact_radius) == pytest.approx(h.max_pressure, rel=1e-14)
+    p0 = report.hertz_p0(h.max_contact_force, h.max_contact_radius)
+    assert p0 == pytest.approx(h.max_pressure, rel=1e-14)

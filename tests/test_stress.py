@@ -230,9 +230,9 @@ def _run(tmp_path, *overrides, scene="coarse.toml"):
     return run_scene(sc, tmp_path, force=True, quiet=True)
 
 
-SUMMARY_KEYS = ("max_shear_stress", "max_shear_stress_time", "max_shear_stress_position", "max_von_mises_stress",
-                "max_von_mises_stress_time", "max_von_mises_stress_position", "first_yield_time",
-                "yield_volume_max", "plastic_energy_rate_integral", "plastic_energy_range",
+SUMMARY_KEYS = ("max_shear_stress", "max_shear_stress_time", "max_shear_stress_position",
+                "max_von_mises_stress", "max_von_mises_stress_time", "max_von_mises_stress_position",
+                "first_yield_time", "yield_volume_max", "plastic_energy_rate_integral", "plastic_energy_range",
                 "wave_speed_measured")
 
 
@@ -261,7 +261,8 @@ def test_monitor_on_the_coarse_drop(tmp_path, method):
     assert snaps["pressure"].shape == (s["stress_samples"], s["ncandidates"])
     # the wave and contour times, and Hertz's maximum compression (t_c / 2) for the recovery comparison
     targets = set(snaps["snapshot_targets"].tolist())
-    assert targets == set(stress.WAVE_TIMES) | set(stress.CONTOUR_TIMES) | {round(s["hertz"]["contact_time"] / 2, 9)}
+    half = round(s["hertz"]["contact_time"] / 2, 9)
+    assert targets == set(stress.WAVE_TIMES) | set(stress.CONTOUR_TIMES) | {half}
     with open(tmp_path / "stress_recovery_comparison.csv") as fh:
         methods = {row[1] for row in list(csv.reader(fh))[1:]}
     assert methods == set(stress.RECOVERY_METHODS)
@@ -281,14 +282,16 @@ def test_peak_max_shear_matches_hertz_on_a_fine_drop(tmp_path):
     # 60 um at the contact (about 9 contact nodes at the peak; 1400 nodes), redistributed scheme at its
     # default dt = 8 h/c_L (590 steps), stresses every step: about 4 s. Hertz: max shear 0.31 p0 at the
     # simulated peak force and contact radius, p0 = 3F/(2 pi a^2). The contact radius of a discrete contact is
-    # known to half a node spacing (+-30 um of 570 um: +-10 % in p0); 15 % is the bound (measured: 0.3 %).
+    # known to half a node spacing (+-30 um of 570 um: +-10 % in p0); 15 % is the bound
+    # (measured: 0.3 %).
     s = _run(tmp_path, "mesh.size_contact=60e-6", "stress.every=1")
     f, a = s["max_contact_force"], s["max_contact_radius"]
     p0 = 3 * f / (2 * math.pi * a**2)
     ball = s["scene"]["ball"]
     nu = ball["lame_lambda"] / (2 * (ball["lame_lambda"] + ball["lame_mu"]))
     # the monitor's own Hertz value is the same formula: rounding only
-    assert s["hertz_max_shear_stress_at_peak"] == pytest.approx(stress.hertz_max_shear_ratio(nu) * p0, rel=1e-12)
+    expect = stress.hertz_max_shear_ratio(nu) * p0
+    assert s["hertz_max_shear_stress_at_peak"] == pytest.approx(expect, rel=1e-12)
     assert s["max_shear_stress"] == pytest.approx(0.31 * p0, rel=0.15)
 
 
@@ -303,6 +306,7 @@ def test_two_ranks_give_the_serial_stresses(tmp_path):
         assert proc.returncode == 0, proc.stderr
     s1, s2 = (json.loads((tmp_path / f"n{n}" / "summary.json").read_text()) for n in (1, 2))
     assert s2["ranks"] == 2
-    for key in ("max_shear_stress", "max_von_mises_stress", "yield_volume_max", "plastic_energy_rate_integral"):
+    for key in ("max_shear_stress", "max_von_mises_stress", "yield_volume_max",
+                "plastic_energy_rate_integral"):
         assert s2[key] == pytest.approx(s1[key], rel=1e-6), key
     assert s2["max_shear_stress_position"] == pytest.approx(s1["max_shear_stress_position"], rel=1e-9)
