@@ -19,7 +19,6 @@ Allreduce); only candidate dofs cross ranks.
 from __future__ import annotations
 
 import logging
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -186,6 +185,41 @@ class PGS(LCP):
                            "raise contact.max_it or use contact.solver = 'tao'")
 
 
+class ActiveSet(LCP):
+    """Primal-dual active set (semismooth Newton) method for the LCP (Hintermueller, Ito and Kunisch 2002).
+
+    J = {i : y_i - w_i > 0} with w = A y + q; y_J solves A_JJ y_J = -q_J, y = 0 elsewhere; repeat until J
+    stops changing. Exact to round-off when it stops, one or two small dense solves a step when warm-started
+    from the last step's forces. A set that recurs before convergence (cycling, possible for a general SPD
+    matrix) or max_it reached raises ContactError.
+    """
+
+    name = "active_set"
+
+    def _solve_scaled(self, q, y, atol):
+        A = self.As
+        w = A @ y + q
+        J = (y - w) > 0.0
+        seen = set()
+        for it in range(1, self.max_it + 1):
+            key = J.tobytes()
+            if key in seen:
+                break
+            seen.add(key)
+            y[:] = 0.0
+            if J.any():
+                idx = np.flatnonzero(J)
+                y[idx] = np.linalg.solve(A[np.ix_(idx, idx)], -q[idx])
+            w = A @ y + q
+            J_new = (y - w) > 0.0
+            if np.array_equal(J_new, J) and np.abs(np.minimum(y, w)).max() <= atol:
+                return it
+            J = J_new
+        raise ContactError(f"the active-set LCP solver did not converge ({'cycling' if it < self.max_it else 'max_it'}"
+                           f" after {it} iterations, residual {np.abs(np.minimum(y, w)).max():.3e} > {atol:.3e});"
+                           " use contact.solver = 'tao'")
+
+
 class TaoQP(LCP):
     """The LCP as the bound-constrained QP min 1/2 y^T A y + q^T y, y >= 0, solved with PETSc TAO.
 
@@ -252,7 +286,9 @@ def make_lcp(kind: str, A: np.ndarray, tol: float, max_it: int, tao_type: str = 
         return TaoQP(A, tol, max_it, tao_type)
     if kind == "pgs":
         return PGS(A, tol, max_it)
-    raise ValueError(f"contact.solver = {kind!r}: allowed 'tao', 'pgs'")
+    if kind == "active_set":
+        return ActiveSet(A, tol, max_it)
+    raise ValueError(f"contact.solver = {kind!r}: allowed 'tao', 'pgs', 'active_set'")
 
 
 @dataclass
@@ -267,17 +303,3 @@ class Certificate:
 
 def certificate(lam: np.ndarray, g: np.ndarray, residual: float) -> Certificate:
     return Certificate(float(g.min()), float(lam.min()), float(np.abs(lam * g).max()), residual)
-
-
-def timed(fn):
-    """Decorator accumulating wall time into `self.timers[name]`."""
-    name = fn.__name__
-
-    def wrapper(self, *a, **k):
-        t0 = time.perf_counter()
-        try:
-            return fn(self, *a, **k)
-        finally:
-            self.timers[name] = self.timers.get(name, 0.0) + time.perf_counter() - t0
-
-    return wrapper

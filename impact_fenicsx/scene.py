@@ -50,7 +50,7 @@ DICT_SCENE_NAME = "scene"  # scene name of a scene built from a dict without `na
 # error-against-run-time study (benchmarks/study.py): the cheapest step within 0.5 % of the reference.
 DEFAULT_CFL = {"thesis": 0.25, "redistributed": 8.0, "redistributed_newmark": 8.0}
 OUTPUT_FIELDS = ("displacement", "velocity", "stress", "max_shear", "von_mises", "contact_pressure")
-STRESS_FIELDS = ("stress", "max_shear", "von_mises")  # output fields that need stress.enabled = true
+STRESS_FIELDS = ("stress", "max_shear", "von_mises", "contact_pressure")  # output fields that need stress.enabled = true
 
 # Kinds of values.
 FLOAT, INT, BOOL, STR, STR_LIST, STEPS_OR_SECONDS = "float", "int", "bool", "str", "list of str", "steps|time"
@@ -178,7 +178,7 @@ class ContactConfig:
     """[contact]: Signorini contact as a linear complementarity problem per step."""
 
     scheme: str = _key(STR, "redistributed", choices=("thesis", "redistributed", "redistributed_newmark"))
-    solver: str = _key(STR, "tao", choices=("tao", "pgs"))
+    solver: str = _key(STR, "tao", choices=("tao", "pgs", "active_set"))
     tao_type: str = _key(STR, "tron", choices=("gpcg", "bnls", "tron", "blmvm", "bqpip", "bncg"))
     tol: float = _key(FLOAT, 1e-10, gt=0.0, lt=1.0)  # 1, LCP tolerance relative to the largest free gap
     max_it: int = _key(INT, 500, ge=1)  # iterations

@@ -17,6 +17,7 @@ import json
 import logging
 import math
 import os
+import pickle
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -434,11 +435,12 @@ class ImpactSimulation:
     def _checkpoint_vectors(self) -> dict[str, PETSc.Vec]:
         return self.scheme.state_vectors()
 
-    def save_checkpoint(self, folder: Path) -> None:
+    def save_checkpoint(self, folder: Path, extra: dict | None = None) -> None:
         """Write the state atomically to folder/checkpoint (one npz per rank and meta.json). Collective.
 
         Holds u, v and the scheme's other state vectors, the contact forces and gaps, the step, the time, the
-        accumulated energies, maxima and history, the warnings, the scene digest and the mesh key.
+        accumulated energies, maxima and history, the warnings, the scene digest and the mesh key; `extra`
+        (rank 0's, picklable: e.g. a monitor's state) goes into extra.pkl and comes back from load_checkpoint.
         """
         final = folder / "checkpoint"
         tmp = folder / "checkpoint.tmp"
@@ -460,6 +462,8 @@ class ImpactSimulation:
                     "mesh_key": self.mesh_parameters.key(), "ranks": comm.size, "state": st,
                     "warnings": self.warnings, "timers": self.timers, "energy_initial": self.energy_initial}
             (tmp / "meta.json").write_text(json.dumps(meta))
+            with open(tmp / "extra.pkl", "wb") as fh:
+                pickle.dump(extra or {}, fh)
             old = folder / "checkpoint.old"
             shutil.rmtree(old, ignore_errors=True)
             if final.exists():
@@ -468,8 +472,10 @@ class ImpactSimulation:
             shutil.rmtree(old, ignore_errors=True)
         comm.Barrier()
 
-    def load_checkpoint(self, folder: Path) -> None:
-        """Restore the state written by save_checkpoint; refuse a different scene, mesh or rank count."""
+    def load_checkpoint(self, folder: Path) -> dict:
+        """Restore the state written by save_checkpoint; refuse a different scene, mesh or rank count.
+
+        Returns the `extra` dict that was saved with it (on rank 0; empty elsewhere)."""
         path = folder / "checkpoint"
         meta = json.loads((path / "meta.json").read_text())
         digest = self.scene.digest(exclude=["output", "time.end"])
@@ -498,6 +504,11 @@ class ImpactSimulation:
         self.energy_initial = meta["energy_initial"]
         for key in ("mesh", "assembly", "contact_setup", "time_loop", "output", "lcp"):
             self.timers[key] = meta["timers"].get(key, 0.0) + (self.timers[key] if key != "time_loop" else 0.0)
+        extra = {}
+        if self.comm.rank == 0 and (path / "extra.pkl").exists():
+            with open(path / "extra.pkl", "rb") as fh:
+                extra = pickle.load(fh)
+        return extra
 
     # ------------------------------------------------------------------------------------------ results
     def contact_time(self) -> float | None:
