@@ -126,9 +126,6 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
     t_start = time.perf_counter()
     out = Path(out)
     if resume:
-        if scene.stress.enabled:
-            raise CheckpointError("resuming a run with stress.enabled is not supported yet: the stress "
-                                  "monitor's history is not checkpointed")
         if not (out / "checkpoint" / "meta.json").exists():
             raise CheckpointError(f"no checkpoint in {out} (expected {out / 'checkpoint' / 'meta.json'})")
     else:
@@ -139,8 +136,9 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
     writer = None
     stop = StopControl(comm, scene.output.checkpoint_steps, scene.output.checkpoint_seconds)
     try:
+        extra = {}
         if resume:
-            sim.load_checkpoint(out)
+            extra = sim.load_checkpoint(out)  # rank 0's extras ({} elsewhere)
             log.info("resumed from %s at step %d (t = %.4e s)", out / "checkpoint", sim.state.k, sim.state.t)
         _describe(sim)
         t_out = 0.0
@@ -155,6 +153,8 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
             from .stress import StressMonitor
 
             monitor = StressMonitor(sim, out)
+            if resume:
+                monitor.restore(extra.get("stress"))  # read on rank 0, broadcast inside
         expected = sim.plan.end or (sim.plan.hertz["contact_time"] + sim.plan.margin)
         progress = Progress(sim.plan.dt, expected, quiet)
         every = scene.output.every
@@ -169,7 +169,7 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
             signum, due = stop.poll(rep.step)
             if signum or due:
                 t0 = time.perf_counter()
-                sim.save_checkpoint(out)
+                sim.save_checkpoint(out, extra={"stress": monitor.state()} if monitor is not None else None)
                 t_out += time.perf_counter() - t0
             if signum:
                 name = signal.Signals(signum).name

@@ -50,6 +50,8 @@ HISTORY_COLUMNS = (
 COMPARISON_COLUMNS = ("time", "method", "max_shear", "max_shear_r", "max_shear_z", "max_von_mises",
                       "yield_volume", "perzyna_rate_times_mu")
 XDMF_FIELDS = ("stress", "max_shear", "von_mises", "contact_pressure")
+#: Version of `StressMonitor.state()`, checked by `restore`.
+STATE_VERSION = 1
 #: Wave front level, as a fraction of the far-field P-wave amplitude d |sigma| = dF/dt / (4 pi c_L) of a
 #: contact force rising at the mean Hertz loading rate dF/dt = 2 F_max / t_c (see `wave_front_distance`).
 WAVE_LEVEL = 0.3
@@ -334,6 +336,9 @@ class StressMonitor:
     `observe(rep)` after every step samples every `stress.every` steps, at the snapshot times
     (`WAVE_TIMES`, `CONTOUR_TIMES`) and at the XDMF steps; `finish()` writes stress_history.csv and
     stress_snapshots.npz and returns the summary fields. `wall_time` is the time spent here (s).
+
+    For checkpoints, `state()` is what the run has accumulated so far and `restore(state)` puts it back into
+    a monitor constructed on the resumed simulation, so that the resumed run ends as the uninterrupted one.
     """
 
     def __init__(self, sim, out: Path):
@@ -435,6 +440,80 @@ class StressMonitor:
                                       "sigma": self._gather(sigma)}
         if xdmf:
             self.writer.write(t, sigma, forces / self.cand_w)
+
+    # -- checkpoints -------------------------------------------------------------------------------------
+    def state(self) -> dict:
+        """What the run has accumulated, for a checkpoint: picklable; complete on rank 0, {} elsewhere.
+
+        Collective: the field of the peak max shear is each rank's own, so its parts are gathered (in rank
+        order) to rank 0. Everything else (history rows, recovery comparison, pending snapshot times, maxima)
+        is identical on all ranks, or, as the snapshot fields and the pressure history, held by rank 0 only.
+        Closes stress.xdmf if it is open, so that the file on disk is complete up to the checkpoint; the next
+        frame reopens it in append mode.
+        """
+        peak_parts = self.comm.gather(self.peak[2], root=0)
+        opened = self.writer is not None and self.writer.opened
+        if self.writer is not None:
+            self.writer.close()
+        if self.comm.rank != 0:
+            return {}
+        tau, t, _, force, a = self.peak
+        return {"version": STATE_VERSION, "ranks": self.comm.size, "method": self.recovery.method,
+                "rows": list(self.rows), "comparison": list(self.comparison), "pending": list(self.pending),
+                "snapshots": {k: dict(v) for k, v in self.snapshots.items()},
+                "pressure": list(self.pressure), "peak": (tau, t, force, a), "peak_sigma": peak_parts,
+                "max_force": self.max_force, "max_radius": self.max_radius, "step": self._step,
+                "wall_time": self.wall_time, "xdmf_opened": opened}
+
+    def restore(self, state: dict | None) -> None:
+        """Put back what `state()` returned, in a monitor constructed on the resumed simulation. Collective.
+
+        `state` is read on rank 0 only (other ranks may pass None) and broadcast; the peak field is scattered
+        back to the ranks that own its points. Replaces the initial sample of the constructor. Raises
+        CheckpointError on all ranks if rank 0 has no usable state.
+        """
+        from .simulation import CheckpointError
+
+        comm = self.comm
+        shared, problem, parts = None, None, None
+        if comm.rank == 0:
+            if not isinstance(state, dict) or state.get("version") != STATE_VERSION:
+                problem = "the checkpoint holds no stress monitor state of this version"
+            elif state["ranks"] != comm.size or len(state["peak_sigma"]) != comm.size:
+                problem = (f"the stress monitor state was written by {state['ranks']} ranks, this run has "
+                           f"{comm.size}")
+            elif state["method"] != self.recovery.method:
+                problem = (f"the stress monitor state is of recovery {state['method']!r}, this run uses "
+                           f"{self.recovery.method!r}")
+            else:
+                shared = {k: state[k] for k in ("rows", "comparison", "pending", "peak", "max_force",
+                                                "max_radius", "step", "wall_time", "xdmf_opened")}
+                # the snapshot fields are rank 0's only (None elsewhere, as `_gather` leaves them)
+                shared["snapshots"] = {k: {**v, "sigma": None} for k, v in state["snapshots"].items()}
+                parts = state["peak_sigma"]
+        problem, shared = comm.bcast((problem, shared), root=0)
+        if problem is not None:
+            raise CheckpointError(f"cannot resume the stress monitor: {problem}")
+        sig_peak = comm.scatter(parts, root=0)
+        if sig_peak is not None and sig_peak.shape[0] != self.recovery.points.shape[0]:
+            raise CheckpointError("cannot resume the stress monitor: its peak field does not fit this rank's "
+                                  "sample points")
+        self.rows = [tuple(r) for r in shared["rows"]]
+        self.comparison = [tuple(r) for r in shared["comparison"]]
+        self.pending = list(shared["pending"])
+        if comm.rank == 0:
+            self.snapshots = {k: dict(v) for k, v in state["snapshots"].items()}
+            self.pressure = list(state["pressure"])
+        else:  # only rank 0 writes them
+            self.snapshots = shared["snapshots"]
+            self.pressure = []
+        tau, t, force, a = shared["peak"]
+        self.peak = (tau, t, sig_peak, force, a)
+        self.max_force, self.max_radius = shared["max_force"], shared["max_radius"]
+        self._step = shared["step"]
+        self.wall_time += shared["wall_time"]
+        if self.writer is not None:
+            self.writer.opened = bool(shared["xdmf_opened"])  # then append to the frames already written
 
     # -- gathering for the report (rank 0) ---------------------------------------------------------------
     def _gather(self, arr: npt.NDArray[np.float64]) -> npt.NDArray[np.float64] | None:
@@ -600,21 +679,21 @@ class _StressWriter:
 
     Nodal recoveries are written as P1 fields, the quadrature one as cell (DG0) fields (the cell mean of its
     points for P2); the contact pressure lambda_i / w_i (Pa) is a P1 field, zero off the contact candidates.
+
+    The file is opened at the first frame: new (mode "w", with the mesh) if `opened` is False, else appended
+    to (mode "a", the mesh already there). Opening sets `opened`, so a closed writer reopens in append mode;
+    a resumed run sets `opened` from its checkpoint (see `StressMonitor.restore`).
     """
 
     def __init__(self, path: Path, rec: StressRecovery, sim, fields):
-        from dolfinx import fem, io
-
-        from .output import OutputError
+        from dolfinx import fem
 
         msh = rec.msh
+        self.path = path
         self.rec = rec
         self.fields = fields
-        try:
-            self.file = io.XDMFFile(msh.comm, str(path), "w")
-        except RuntimeError as exc:
-            raise OutputError(f"cannot open {path} for writing: {exc}") from exc
-        self.file.write_mesh(msh)
+        self.file = None
+        self.opened = False
         space = fem.functionspace(msh, ("Lagrange", 1) if rec.nodal else ("DG", 0))
         self.n = space.dofmap.index_map.size_local
         self.cell_dofs = None if rec.nodal else space.dofmap.list[: rec.cells.size, 0]
@@ -630,7 +709,22 @@ class _StressWriter:
             self._pv = fem.Function(V)
             self.pressure = fem.Function(fem.functionspace(msh, ("Lagrange", 1)), name="contact_pressure")
 
+    def _open(self) -> None:
+        from dolfinx import io
+
+        from .output import OutputError
+
+        try:
+            self.file = io.XDMFFile(self.rec.msh.comm, str(self.path), "a" if self.opened else "w")
+        except RuntimeError as exc:
+            raise OutputError(f"cannot open {self.path} for writing: {exc}") from exc
+        if not self.opened:
+            self.file.write_mesh(self.rec.msh)
+        self.opened = True
+
     def write(self, t: float, sigma, pressure) -> None:
+        if self.file is None:
+            self._open()
         values = {f"stress_{c}": sigma[:, i] for i, c in enumerate(COMPONENTS)}
         if "max_shear" in self.functions:
             values["max_shear"] = max_shear(sigma)

@@ -132,3 +132,57 @@ def test_unwritable_output_folder_is_named(tmp_path):
     target = blocker / "run"
     proc = run_python(["run.py", COARSE, "--out", str(target), "--set", "time.end=1e-6"])
     assert proc.returncode == 3 and str(target) in proc.stderr
+
+# the stress monitor on a long coarse drop: a sample every 200 steps (about 60, and the snapshot times) and a
+# von Mises frame in stress.xdmf every 2000 steps; about 11 700 steps, 10 s
+STRESS = ["--set", "contact.scheme=thesis", "--set", "time.cfl=0.15", "--set", "stress.enabled=true",
+          "--set", "stress.every=200", "--set", 'output.fields=["von_mises"]', "--set", "output.every=2000"]
+
+
+@pytest.mark.subprocess
+def test_sigterm_then_resume_with_stresses_gives_the_uninterrupted_results(tmp_path):
+    import h5py
+    import numpy as np
+
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    proc = run_python(["run.py", COARSE, "--out", str(full), "--quiet", *STRESS])
+    assert proc.returncode == 0, proc.stderr
+    proc = _start([COARSE, "--out", str(killed), *STRESS], 1)
+    # SIGTERM at the first progress line (5 s of stepping): well into the run, past several stress samples
+    # and XDMF frames, whatever the machine's speed
+    deadline = time.time() + 300
+    line = ""
+    while not line.startswith("  t =") and time.time() < deadline:
+        line = proc.stdout.readline()
+        if not line and proc.poll() is not None:
+            break
+    proc.send_signal(signal.SIGTERM)
+    proc.communicate(timeout=300)
+    assert proc.returncode != 0
+    step = int((killed / "interrupted.txt").read_text().split(" at step ")[1].split()[0])
+    nsteps = json.loads((full / "summary.json").read_text())["nsteps"]
+    assert 2000 < step < nsteps, (step, nsteps)
+    assert not (killed / "summary.json").exists()
+    with h5py.File(killed / "stress.h5", "r") as f:  # complete up to the checkpoint
+        assert len(f["Function/von_mises"]) == step // 2000
+    proc = run_python(["run.py", "--resume", str(killed), "--quiet"])
+    assert proc.returncode == 0, proc.stderr
+    a = json.loads((full / "summary.json").read_text())
+    b = json.loads((killed / "summary.json").read_text())
+    assert b["resumed"] is True and b["stress_samples"] == a["stress_samples"]
+    # the same steps from the same state: the same numbers (1e-12 leaves room for nothing but rounding)
+    assert _numbers_equal({k: v for k, v in a.items() if k != "stress_wall_time"}, b) == []
+    for name in ("stress_history.csv", "stress_recovery_comparison.csv"):
+        assert (killed / name).read_text() == (full / name).read_text(), name
+    with np.load(full / "stress_snapshots.npz") as fa, np.load(killed / "stress_snapshots.npz") as fb:
+        assert sorted(fa.files) == sorted(fb.files)
+        for key in fa.files:
+            np.testing.assert_array_equal(fa[key], fb[key], err_msg=key)  # NaN equals NaN here
+    # stress.xdmf: appended to on resume, so every frame of the uninterrupted run, once
+    with h5py.File(full / "stress.h5", "r") as fa, h5py.File(killed / "stress.h5", "r") as fb:
+        frames = sorted(fa["Function/von_mises"])
+        assert sorted(fb["Function/von_mises"]) == frames and len(frames) == nsteps // 2000
+        for fr in frames:
+            assert np.array_equal(fa[f"Function/von_mises/{fr}"][()], fb[f"Function/von_mises/{fr}"][()])
+    assert (killed / "stress.xdmf").read_text().count("<Time ") == (full / "stress.xdmf").read_text().count(
+        "<Time ")
