@@ -221,7 +221,9 @@ class ImpactSimulation:
         self.timers["assembly"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        self.Y, self.W, self.delassus_iterations = delassus_responses(self.ksp, self.scheme.S, self.cand)
+        Y, self.W, self.delassus_iterations = delassus_responses(self.ksp, self.scheme.S, self.cand)
+        self.YT = np.ascontiguousarray(Y.T)  # one row per candidate: its response S^-1 C^T e_j (owned dofs)
+        del Y
         self.A = self.scheme.c * self.W  # LCP matrix Mc (eq. 2.25), m/N
         cc = sc.contact
         self.lcp = make_lcp(cc.solver, self.A, cc.tol, cc.max_it, cc.tao_type)
@@ -303,8 +305,9 @@ class ImpactSimulation:
         lam_new = np.zeros(n)
         q = np.zeros(n)
         g_new = np.zeros(n)
-        Ylocal = self.Y
+        YT = self.YT
         y = self.y
+        y_arr = y.array_w
         E0 = self.energy_initial
         # energies are judged relative to the initial energy, or for a ball at rest to m g size_contact
         e_scale = E0 if E0 > 0 else self.mass * max(sc.gravity, 1e-30) * sc.mesh.size_contact
@@ -359,7 +362,10 @@ class ImpactSimulation:
                 st.lcp_solves += 1
             active = np.flatnonzero(lam_new > 0.0)
             if active.size:
-                y.array[:] = Ylocal[:, active] @ lam_new[active]  # the precomputed responses, no second solve
+                # y = S^-1 C^T lambda from the precomputed responses (no second solve); the rows of YT past
+                # the outermost active node are not touched, so a step costs n_active x n_dofs flops
+                m = active[-1] + 1
+                np.dot(lam_new[:m], YT[:m], out=y_arr)
                 s.correct(y)
             else:
                 s.correct(None)

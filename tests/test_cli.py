@@ -15,7 +15,7 @@ from conftest import REPO, run_python
 COARSE = str(REPO / "scenes" / "coarse.toml")
 # the thesis scheme at a small step: about 17 000 steps, several seconds, so that a signal lands mid-run
 LONG = ["--set", "contact.scheme=thesis", "--set", "time.cfl=0.1", "--set", "output.xdmf=true",
-        "--set", "output.every=500"]
+        "--set", "output.every=500", "--set", "output.checkpoint_every=1000"]
 IGNORED = {"wall_time", "lcp_wall_time", "phase_wall_times", "mesh_generated", "resumed"}
 
 
@@ -42,14 +42,13 @@ def _start(args: list[str], ranks: int) -> subprocess.Popen:
     return subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _kill_mid_run(proc: subprocess.Popen, delay: float = 1.0) -> tuple[str, str]:
-    """Wait until the run starts stepping (it prints the Hertz line), then SIGTERM it after `delay` s."""
-    deadline = time.time() + 300
-    line = ""
-    while "Hertz:" not in line and time.time() < deadline:
-        line = proc.stdout.readline()
-        if not line and proc.poll() is not None:
-            break
+def _kill_mid_run(proc: subprocess.Popen, folder, delay: float = 0.0) -> tuple[str, str]:
+    """SIGTERM the run once its first periodic checkpoint exists (so it is mid-run whatever the machine's
+    speed), after `delay` more seconds."""
+    deadline = time.time() + 600
+    meta = folder / "checkpoint" / "meta.json"
+    while not meta.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
     time.sleep(delay)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=300)
@@ -65,7 +64,7 @@ def test_sigterm_then_resume_gives_the_uninterrupted_summary(tmp_path, ranks):
     proc = run_python(["run.py", COARSE, "--out", str(full), "--quiet", *LONG], ranks=ranks)
     assert proc.returncode == 0, proc.stderr
     proc = _start([COARSE, "--out", str(killed), *LONG], ranks)
-    _, err = _kill_mid_run(proc)
+    _, err = _kill_mid_run(proc, killed, delay=0.3)
     assert proc.returncode != 0
     note = (killed / "interrupted.txt").read_text()  # mpirun may drop the ranks' last console lines
     assert "--resume" in note and "checkpoint written" in note
@@ -90,7 +89,7 @@ def test_sigterm_then_resume_gives_the_uninterrupted_summary(tmp_path, ranks):
 def test_resume_refuses_another_scene_or_rank_count(tmp_path):
     killed = tmp_path / "killed"
     proc = _start([COARSE, "--out", str(killed), *LONG], 1)
-    _kill_mid_run(proc, delay=0.5)
+    _kill_mid_run(proc, killed)
     other = tmp_path / "other.toml"
     other.write_text((REPO / "scenes" / "coarse.toml").read_text().replace("speed = 2.0", "speed = 3.0"))
     proc = run_python(["run.py", str(other), "--resume", str(killed)])
@@ -132,6 +131,7 @@ def test_unwritable_output_folder_is_named(tmp_path):
     target = blocker / "run"
     proc = run_python(["run.py", COARSE, "--out", str(target), "--set", "time.end=1e-6"])
     assert proc.returncode == 3 and str(target) in proc.stderr
+
 
 # the stress monitor on a long coarse drop: a sample every 200 steps (about 60, and the snapshot times) and a
 # von Mises frame in stress.xdmf every 2000 steps; about 11 700 steps, 10 s
