@@ -224,7 +224,7 @@ CASES: list[Case] = [
     Case("rubber_nu0499_p2", "rubber_nu0499_p2", (), "soft, nu = 0.499, P2 (fix)",
          checks=(hertz_time(), no_warning("lock", "locking"))),
     Case("rubber_nu0499-p2-redistributed", "rubber_nu0499", ("mesh.degree=2",),
-         "P2 with the redistributed mass", "ValueError", "needs contact.scheme = 'thesis'", setup_error=True),
+         "P2 with the redistributed mass", "SceneError", "needs contact.scheme = 'thesis'", setup_error=True),
     Case("fast_50", "fast_50", (), "fast, 50 m/s", checks=(warns("peak strain", "strain"),), quick=False),
     Case("fast_200", "fast_200", (), "fast, 200 m/s", checks=(warns("peak strain", "strain"),)),
     Case("slow", "slow", (), "slow, 1 mm/s (10 um, 100 h/c_L)",
@@ -276,10 +276,10 @@ def run_case(case: Case, root: Path, comm: MPI.Comm = MPI.COMM_WORLD) -> Outcome
     if comm.rank == 0:
         shutil.rmtree(folder, ignore_errors=True)
     comm.Barrier()
-    scene = case.load()
     t0 = time.perf_counter()
-    summary, error = None, None
+    summary, error, scene = None, None, None
     try:
+        scene = case.load()  # a scene the validation refuses is a result too
         summary = run_scene(scene, folder, comm, force=True, quiet=True)
     except Exception as exc:  # noqa: BLE001 -- a stopped run is a result of the suite
         error = f"{type(exc).__name__}: {exc}"

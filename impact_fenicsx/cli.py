@@ -132,10 +132,11 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
         out = prepare_run_dir(out, force, comm)
         if comm.rank == 0:
             atomic_write_text(out / "scene.toml", scene.to_toml())
-    sim = ImpactSimulation(scene, comm)
+    sim = None
     writer = None
     stop = StopControl(comm, scene.output.checkpoint_steps, scene.output.checkpoint_seconds)
     try:
+        sim = ImpactSimulation(scene, comm)
         extra = {}
         if resume:
             extra = sim.load_checkpoint(out)  # rank 0's extras ({} elsewhere)
@@ -209,7 +210,9 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
             writer.close()
         if comm.rank == 0:
             try:
-                write_csv(out / "history.partial.csv", HISTORY_COLUMNS, sim.history)
+                for stale in ("summary.json", "history.csv"):  # never leave an older run's valid-looking summary
+                    (out / stale).unlink(missing_ok=True)
+                write_csv(out / "history.partial.csv", HISTORY_COLUMNS, sim.history if sim is not None else [])
                 if not isinstance(exc, Interrupted):
                     (out / "error.txt").write_text(f"{type(exc).__name__}: {exc}\n")
             except OSError:
@@ -217,7 +220,8 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
         raise
     finally:
         stop.restore()
-        sim.destroy()
+        if sim is not None:
+            sim.destroy()
 
 
 def _report_result(s: dict) -> None:

@@ -179,7 +179,7 @@ class ContactConfig:
 
     scheme: str = _key(STR, "redistributed", choices=("thesis", "redistributed", "redistributed_newmark"))
     solver: str = _key(STR, "tao", choices=("tao", "pgs", "active_set"))
-    tao_type: str = _key(STR, "tron", choices=("gpcg", "bnls", "tron", "blmvm", "bqpip", "bncg"))
+    tao_type: str = _key(STR, "tron", choices=("tron", "gpcg", "bnls", "blmvm", "bncg"))
     tol: float = _key(FLOAT, 1e-10, gt=0.0, lt=1.0)  # 1, LCP tolerance relative to the largest free gap
     max_it: int = _key(INT, 500, ge=1)  # iterations
     candidate_factor: float = _key(FLOAT, 3.0, ge=1.0, le=100.0)  # 1, times the predicted Hertz radius
@@ -388,6 +388,10 @@ _RULES = (
           lambda v: f"output.fields = {_fmt(list(v['output.fields']))} contains "
                     f"{', '.join(repr(f) for f in v['output.fields'] if f in STRESS_FIELDS)}, which needs "
                     "stress.enabled = true (got false): set stress.enabled = true"),
+    _Rule(("mesh.degree", "contact.scheme"),
+          lambda v: v["mesh.degree"] != 1 and v["contact.scheme"] != "thesis",
+          lambda v: f"mesh.degree = {v['mesh.degree']} needs contact.scheme = 'thesis' (got "
+                    f"{_fmt(v['contact.scheme'])}): the redistributed lumped mass exists for P1 only"),
 )
 
 

@@ -353,7 +353,10 @@ class ImpactSimulation:
             else:
                 t_l = time.perf_counter()
                 lam_new[:] = lam  # warm start
-                res = lcp.solve(q, lam_new)
+                try:
+                    res = lcp.solve(q, lam_new)
+                except ContactError as exc:
+                    raise ContactError(f"{s.name} scheme, step {k} (t = {t:.4e} s, dt = {h:.3e} s): {exc}") from exc
                 lcp_its, residual = res.iterations, res.residual
                 np.dot(self.A, lam_new, out=g_new)
                 g_new += q
