@@ -340,10 +340,14 @@ COLUMNS = ("scene", "extreme", "scheme", "dt (s)", "dt/(h/c_L)", "steps", "energ
 
 def row(case: Case, o: Outcome, verdict: str, checks: list[tuple[bool, str]]) -> dict[str, str]:
     scene = o.scene
-    cfl = scene.time_step * scene.wave_speed / scene.mesh.size_contact
     notes = "; ".join(text for ok, text in checks if not ok) if verdict == "FAIL" else ""
-    base = {"scene": case.name, "extreme": case.extreme, "scheme": scene.contact.scheme,
-            "dt (s)": f"{scene.time_step:.2e}", "dt/(h/c_L)": f"{cfl:.3g}", "verdict": verdict}
+    if scene is None:  # refused by the scene validation, before any work
+        base = {"scene": case.name, "extreme": case.extreme, "scheme": "", "dt (s)": "", "dt/(h/c_L)": "",
+                "verdict": verdict}
+    else:
+        cfl = scene.time_step * scene.wave_speed / scene.mesh.size_contact
+        base = {"scene": case.name, "extreme": case.extreme, "scheme": scene.contact.scheme,
+                "dt (s)": f"{scene.time_step:.2e}", "dt/(h/c_L)": f"{cfl:.3g}", "verdict": verdict}
     if o.summary is None:
         reason = (o.error or "").split(":", 1)
         step = re.search(r"step (\d+)", o.error or "")
