@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import re
 import signal
 import sys
 import time
@@ -113,6 +114,15 @@ class StopControl:
             signal.signal(sig, handler)
 
 
+def _has_frames_after(path: Path, t: float, comm: MPI.Comm) -> bool:
+    """Whether the XDMF time series at `path` holds a frame later than t (s). Collective."""
+    late = False
+    if comm.rank == 0 and path.exists():
+        times = [float(v) for v in re.findall(r'<Time Value="([^"]+)"', path.read_text())]
+        late = any(v > t * (1 + 1e-12) for v in times)
+    return comm.bcast(late, root=0)
+
+
 def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = False,
               quiet: bool = False, resume: bool = False) -> dict:
     """Run one scene into the folder `out` and return its summary. Collective.
@@ -145,8 +155,19 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
         t_out = 0.0
         if scene.output.xdmf:
             t0 = time.perf_counter()
-            writer = FieldWriter(out / "fields.xdmf", sim.msh, sim.V, append=resume)
-            if not resume:
+            path = out / "fields.xdmf"
+            if resume and _has_frames_after(path, sim.state.t, comm):
+                # the run died after its last checkpoint: continue in a new file rather than clash with
+                # the frames written past it
+                path = out / f"fields.resumed-{sim.state.k}.xdmf"
+                msg = f"{out / 'fields.xdmf'} has frames after the checkpoint; the fields continue in {path.name}"
+                log.warning("warning: %s", msg)
+                sim.warnings.append(msg)
+                resume_append = False
+            else:
+                resume_append = resume
+            writer = FieldWriter(path, sim.msh, sim.V, append=resume_append)
+            if not resume_append:
                 writer.write(0.0, displacement=sim.scheme.u, velocity=sim.scheme.v)
             t_out += time.perf_counter() - t0
         monitor = None
