@@ -84,11 +84,15 @@ class CandidateSet:
         return g
 
 
-def delassus_responses(ksp: PETSc.KSP, S: PETSc.Mat, cand: CandidateSet) -> tuple[np.ndarray, np.ndarray, int]:
-    """Y = S^-1 C^T (owned rows, one column per candidate) and W = C Y, by n_c solves with the step KSP.
+def delassus_responses(ksp: PETSc.KSP, S: PETSc.Mat, cand: CandidateSet,
+                       forces: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """Y = S^-1 F (owned rows, one column per candidate) and W = C Y, by n_c solves with the step KSP.
 
-    W is symmetrised (its asymmetry, from the KSP tolerance, is logged) and checked positive definite,
-    which makes the LCP uniquely solvable (thesis Theorem 1). Collective. Returns (Y, W, iterations).
+    F is C^T (a unit upward force on the u_z dof of each candidate: the lumped operator), or the rows of
+    `forces` (n_c x owned dofs: the consistent operator, a unit pressure around each candidate). For the
+    lumped operator W is symmetric: it is symmetrised (its asymmetry is the KSP tolerance) and checked
+    positive definite, which makes the LCP uniquely solvable (thesis Theorem 1); for the consistent one the
+    symmetric part is checked. Collective. Returns (Y, W, iterations).
     """
     rhs = S.createVecRight()
     sol = S.createVecRight()
@@ -97,9 +101,12 @@ def delassus_responses(ksp: PETSc.KSP, S: PETSc.Mat, cand: CandidateSet) -> tupl
     its = 0
     slot_of_dof = dict(zip(cand.slots.tolist(), cand.local_dofs.tolist(), strict=True))
     for j in range(cand.n):
-        rhs.set(0.0)
-        if j in slot_of_dof:
-            rhs.array[slot_of_dof[j]] = 1.0
+        if forces is None:
+            rhs.set(0.0)
+            if j in slot_of_dof:
+                rhs.array[slot_of_dof[j]] = 1.0
+        else:
+            rhs.array[:] = forces[j]
         sol.set(0.0)
         ksp.solve(rhs, sol)
         check_ksp(ksp, f"Delassus column {j}")
@@ -112,8 +119,9 @@ def delassus_responses(ksp: PETSc.KSP, S: PETSc.Mat, cand: CandidateSet) -> tupl
     W = np.zeros_like(Wl)
     cand.comm.Allreduce(Wl, W, op=MPI.SUM)
     asym = np.abs(W - W.T).max() / np.abs(W).max()
-    W = 0.5 * (W + W.T)
-    eig = np.linalg.eigvalsh(W)
+    if forces is None:
+        W = 0.5 * (W + W.T)
+    eig = np.linalg.eigvalsh(0.5 * (W + W.T))
     if eig[0] <= 0.0:
         raise ContactError(f"Delassus matrix not positive definite (smallest eigenvalue {eig[0]:.3e})")
     log.debug("Delassus matrix: n=%d asymmetry %.1e condition %.2e", cand.n, asym, eig[-1] / eig[0])

@@ -167,8 +167,10 @@ class ThesisTrapezoidal(Scheme):
             self.v.axpy(self.h, y)
 
     @staticmethod
-    def contact_work(lam_old, lam_new, g_old, g_new) -> float:
-        return float(lam_new @ (g_new - g_old))
+    def contact_work(lam_old, lam_new, dq) -> float:
+        """Work of the contact impulse over the step, lambda^{k+1} . dq, with dq the change of the contact
+        coordinates (the gaps, for the lumped operator: then -lambda^{k+1} . g^k <= 0)."""
+        return float(lam_new @ dq)
 
     def destroy(self):
         super().destroy()
@@ -251,8 +253,9 @@ class RedistributedNewmark(Scheme):
         self.v.axpy(2.0 / h, du)
 
     @staticmethod
-    def contact_work(lam_old, lam_new, g_old, g_new) -> float:
-        return float(0.5 * (lam_old + lam_new) @ (g_new - g_old))
+    def contact_work(lam_old, lam_new, dq) -> float:
+        """Work of the averaged contact force, (lambda^k + lambda^{k+1})/2 . dq."""
+        return float(0.5 * (lam_old + lam_new) @ dq)
 
     def destroy(self):
         super().destroy()

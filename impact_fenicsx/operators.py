@@ -150,3 +150,31 @@ def boundary_weights(V, facet_tags) -> PETSc.Vec:
     w = ufl.TestFunction(V)
     r = radial_coordinate(V.mesh)
     return _assemble_vector(fem.form(TWO_PI * w[1] * r * ds(int(Tag.CONTACT))))
+
+
+def consistent_contact_rows(V, facet_tags, cand, bcs) -> np.ndarray:
+    """The consistent contact operator of thesis eq. 3.3, one row per candidate node j (owned dofs):
+    b_j(w) = 2 pi int_Gc phi_j (-nu) . w r ds, the nodal forces of a unit pressure with the hat function
+    phi_j acting along the ball's inward normal -nu, zero on the axis u_r dofs (eq. 2.27). Collective."""
+    msh = V.mesh
+    Q = fem.functionspace(msh, ("Lagrange", V.element.basix_element.degree))
+    phi = fem.Function(Q)
+    nu = ufl.FacetNormal(msh)
+    r = radial_coordinate(msh)
+    w = ufl.TestFunction(V)
+    ds = ufl.Measure("ds", domain=msh, subdomain_data=facet_tags,
+                     metadata={"quadrature_degree": quadrature_degree(V.element.basix_element.degree) + 1})
+    form = fem.form(-TWO_PI * phi * ufl.dot(nu, w) * r * ds(int(Tag.CONTACT)))
+    n_owned = V.dofmap.index_map.size_local * V.dofmap.index_map_bs
+    rows = np.zeros((cand.n, n_owned))
+    node_of_slot = dict(zip(cand.slots.tolist(), (cand.local_dofs // 2).tolist(), strict=True))
+    for j in range(cand.n):
+        phi.x.array[:] = 0.0
+        if j in node_of_slot:  # V and Q number the nodes alike (same mesh, same degree)
+            phi.x.array[node_of_slot[j]] = 1.0
+        phi.x.scatter_forward()
+        b = _assemble_vector(form)
+        fem_petsc.set_bc(b, bcs)  # the axis u_r dofs take no force
+        rows[j] = b.array
+        b.destroy()
+    return rows

@@ -179,6 +179,7 @@ class ContactConfig:
 
     scheme: str = _key(STR, "redistributed", choices=("thesis", "redistributed", "redistributed_newmark"))
     solver: str = _key(STR, "tao", choices=("tao", "pgs", "active_set"))
+    operator: str = _key(STR, "lumped", choices=("lumped", "consistent"))  # contact operator B (eq. 3.3)
     tao_type: str = _key(STR, "tron", choices=("tron", "gpcg", "bnls", "blmvm", "bncg"))
     tol: float = _key(FLOAT, 1e-10, gt=0.0, lt=1.0)  # 1, LCP tolerance relative to the largest free gap
     max_it: int = _key(INT, 500, ge=1)  # iterations
@@ -388,6 +389,10 @@ _RULES = (
           lambda v: f"output.fields = {_fmt(list(v['output.fields']))} contains "
                     f"{', '.join(repr(f) for f in v['output.fields'] if f in STRESS_FIELDS)}, which needs "
                     "stress.enabled = true (got false): set stress.enabled = true"),
+    _Rule(("contact.operator", "contact.solver"),
+          lambda v: v["contact.operator"] == "consistent" and v["contact.solver"] == "tao",
+          lambda v: "contact.operator = 'consistent' makes the LCP matrix non-symmetric, which is no QP for TAO: "
+                    "use contact.solver = 'pgs' or 'active_set'"),
     _Rule(("mesh.degree", "contact.scheme"),
           lambda v: v["mesh.degree"] != 1 and v["contact.scheme"] != "thesis",
           lambda v: f"mesh.degree = {v['mesh.degree']} needs contact.scheme = 'thesis' (got "

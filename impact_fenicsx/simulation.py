@@ -221,7 +221,17 @@ class ImpactSimulation:
         self.timers["assembly"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        Y, self.W, self.delassus_iterations = delassus_responses(self.ksp, self.scheme.S, self.cand)
+        # the contact operator: lumped (B = C^T W, unknowns nodal forces) or the thesis's consistent form
+        # (eq. 3.3 with the ball's normal, unknowns nodal pressures; Mc is then not symmetric)
+        self.BT = None
+        self.force_weights = np.ones(self.cand.n)  # total upward force = force_weights . x
+        if sc.contact.operator == "consistent":
+            self.BT = ops.consistent_contact_rows(V, self.facet_tags, self.cand, self.bcs)
+            wz = np.zeros(self.cand.n)
+            self.comm.Allreduce(self.BT[:, 1::2].sum(axis=1), wz, op=MPI.SUM)
+            self.force_weights = wz
+            self._dq_local = np.zeros(self.cand.n)
+        Y, self.W, self.delassus_iterations = delassus_responses(self.ksp, self.scheme.S, self.cand, self.BT)
         self.YT = np.ascontiguousarray(Y.T)  # one row per candidate: its response S^-1 C^T e_j (owned dofs)
         del Y
         self.A = self.scheme.c * self.W  # LCP matrix Mc (eq. 2.25), m/N
@@ -229,6 +239,9 @@ class ImpactSimulation:
         self.lcp = make_lcp(cc.solver, self.A, cc.tol, cc.max_it, cc.tao_type)
         self.y = K.createVecRight()
         self.weights = self.cand.gather(ops.boundary_weights(V, self.facet_tags).array).copy()
+        # what monitors read as nodal forces (N): the LCP unknowns, or for the consistent operator the
+        # pressures times the lumped areas
+        self._force_scale = self.weights if self.BT is not None else None
         self.timers["contact_setup"] = time.perf_counter() - t0
         self.ndofs = V.dofmap.index_map.size_global * V.dofmap.index_map_bs
 
@@ -317,6 +330,8 @@ class ImpactSimulation:
         spacing = np.diff(cand.r)
         radius_edge = np.append(cand.r[:-1] + 0.5 * spacing, cand.r[-1])
         self.contact_forces, self.gaps = st.lam, st.g
+        if self._force_scale is not None:
+            self.contact_forces = st.lam * self._force_scale
         t_loop = time.perf_counter()
         while True:
             t = st.t
@@ -372,9 +387,15 @@ class ImpactSimulation:
                 s.correct(y)
             else:
                 s.correct(None)
-            st.contact_work += s.contact_work(lam, lam_new, st.g, g_new)
+            if self.BT is None:
+                dq = g_new - st.g  # C du
+            else:  # B^T du
+                self._dq_local[:] = self.BT @ self._du(s)
+                dq = np.zeros(n)
+                self.comm.Allreduce(self._dq_local, dq, op=MPI.SUM)
+            st.contact_work += s.contact_work(lam, lam_new, dq)
             st.dissipated += s.viscous_power_step(s.u_old)
-            force = float(lam_new.sum())
+            force = float(lam_new @ self.force_weights)
             if active.size:
                 st.had_contact = True
                 if active[-1] == n - 1:
@@ -398,6 +419,8 @@ class ImpactSimulation:
                     "a tighter contact.tol or another contact.solver")
             st.lam[:] = lam_new
             st.g[:] = g_new
+            if self._force_scale is not None:
+                self.contact_forces = st.lam * self._force_scale
 
             u_cm = self.mz.dot(s.u) / self.mass
             st.max_indentation = max(st.max_indentation, -u_cm)
@@ -434,6 +457,10 @@ class ImpactSimulation:
                         "contact.scheme = 'redistributed'")
             yield StepReport(k, t, force, int(active.size), bool(active.size), separated)
         self.timers["time_loop"] += time.perf_counter() - t_loop
+
+    def _du(self, s) -> np.ndarray:
+        """u^{k+1} - u^k on the owned dofs (a new array; the consistent operator only)."""
+        return s.u.array_r - s.u_old.array_r
 
     @property
     def history(self) -> list[tuple]:

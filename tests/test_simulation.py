@@ -124,3 +124,22 @@ def test_default_scene_contact_time_within_3_percent_of_hertz(tmp_path):
     s = json.loads((tmp_path / "thesis" / "summary.json").read_text())
     assert s["contact_time"] == pytest.approx(s["hertz"]["contact_time"], rel=0.03)
     assert s["energy_max_rel_increase"] <= 0.0 + 1e-12
+
+
+def test_lumped_contact_work_never_adds_energy():
+    """Thesis scheme with the lumped operator: each step's contact work is -lambda^{k+1} . g^k <= 0, so the
+    accumulated work never rises (to round-off of the gaps, 1e-18 J here)."""
+    s, hist, _ = _run(["contact.scheme=thesis", "output.history_every=1", "solver.ksp_type=preonly",
+                       "solver.pc_type=lu", "time.cfl=1"])
+    assert np.all(np.diff(hist[:, 7]) <= 1e-15 * s["energy_initial"])
+
+
+@pytest.mark.parametrize("solver", ["pgs", "active_set"])
+def test_consistent_operator_runs_and_its_ledger_closes(solver):
+    """The thesis's consistent contact form (eq. 3.3, ball normal, nodal pressures): a non-symmetric LCP.
+    Its energy accounting (work N . B^T du) must still close the ledger to round-off with a direct solve."""
+    s, hist, _ = _run(["contact.scheme=thesis", "contact.operator=consistent", f"contact.solver={solver}",
+                       "contact.max_it=5000", "solver.ksp_type=preonly", "solver.pc_type=lu", "time.cfl=2"])
+    assert np.abs(hist[:, 9]).max() < s["nsteps"] * 1e-13
+    assert s["contact_time"] == pytest.approx(s["hertz"]["contact_time"], rel=0.05)
+    assert s["max_contact_force"] == pytest.approx(s["hertz"]["max_contact_force"], rel=0.08)
