@@ -1,6 +1,6 @@
-"""Contact time integration: the thesis's trapezoidal scheme and the mass-redistributed Newmark scheme.
+"""Contact time integration: the thesis's trapezoidal scheme and two mass-redistributed schemes.
 
-Both advance M a + D v + K u = f + C^T lambda with the trapezoidal rule (Newmark beta = 1/4, gamma = 1/2)
+All three advance M a + D v + K u = f + C^T lambda with the trapezoidal rule (Newmark beta = 1/4, gamma = 1/2)
 and enforce the Signorini condition at t^{k+1} (position level). Each step is split the same way, which is
 the small interface the simulation uses:
 
@@ -13,12 +13,19 @@ so u^{k+1} = u_free + c y and the LCP matrix is c C S^-1 C^T with the scheme's c
   force acts over the whole step in the velocity update, c = h^2/2. Contact work per step
   lambda^{k+1} . (g^{k+1} - g^k) = -lambda^{k+1} . g^k <= 0 (the analogue of eq. 2.32 for this scheme).
 * `redistributed`: the same update with the lumped mass in which the contact nodes are massless (Khenous,
-  Laborde and Renard 2008). Contact work -lambda^{k+1} . g^k <= 0 for any dt, and small because a
-  massless node carries no kinetic energy into the contact: no impact loss, a smooth force history.
+  Laborde and Renard 2008). Contact work -lambda^{k+1} . g^k <= 0 for any dt; a massless node carries no
+  kinetic energy into the contact, so the loss at small steps is smaller than the thesis scheme's (1.3e-7
+  against 2e-6 of the initial energy at 0.25 h/c_L on the coarse drop; equal, 3.5e-4, at 20 h/c_L).
+  The lumped mass also makes S cheap to factorise and the explicit part a diagonal.
 * `redistributed_newmark`: massless contact nodes with Newmark's average-acceleration rule in displacement
   form, S = K + 4/h^2 M_L + 2/h D, c = 1. The force is averaged over the step; contact work
   (lambda^k . g^{k+1} - lambda^{k+1} . g^k) / 2, which is positive when a node is released, so the energy
-  can grow at large steps (measured: +0.4 % at 100 h/c_L on the coarse drop).
+  can grow at large steps, erratically in dt (measured on the coarse drop: <= 3e-13 up to 20 h/c_L, 9e-4 at
+  60, 3.9e-3 at 100, where the run stops with an InstabilityError). The stability issue's lead; kept for
+  comparison.
+
+The thesis's position-level scheme has no measured step limit here (docs/stability.md): with the lumped
+contact operator it is dissipative for every dt.
 """
 
 from __future__ import annotations
