@@ -16,7 +16,6 @@ so u^{k+1} = u_free + c y and the LCP matrix is c C S^-1 C^T with the scheme's c
   Laborde and Renard 2008). Contact work -lambda^{k+1} . g^k <= 0 for any dt; a massless node carries no
   kinetic energy into the contact, so the loss at small steps is smaller than the thesis scheme's (1.3e-7
   against 2e-6 of the initial energy at 0.25 h/c_L on the coarse drop; equal, 3.5e-4, at 20 h/c_L).
-  The lumped mass also makes S cheap to factorise and the explicit part a diagonal.
 * `redistributed_newmark`: massless contact nodes with Newmark's average-acceleration rule in displacement
   form, S = K + 4/h^2 M_L + 2/h D, c = 1. The force is averaged over the step; contact work
   (lambda^k . g^{k+1} - lambda^{k+1} . g^k) / 2, which is positive when a node is released, so the energy
