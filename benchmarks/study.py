@@ -1,0 +1,1162 @@
+#!/usr/bin/env python3
+"""Error against run time: mesh and time-step ladders per contact scheme and solver (issue 5).
+
+    scripts/in-env python3 benchmarks/study.py                       # the full study, about 5 minutes
+    scripts/in-env python3 benchmarks/study.py --parts time --time-sizes 160e-6 --reuse
+    scripts/in-env python3 benchmarks/study.py --quick               # 160 um only, about 15 s
+
+The base is the thesis ball (scenes/thesis.toml) with the viscosity switched OFF: the thesis's Kelvin-Voigt
+numerical viscosity is physics (it damps the ball, COR 0.988 instead of 0.9999), and its effect grows as the
+mesh is refined (D scales like K), so with it the ladders would not converge to one elastic solution.
+
+Three studies, kept separate because the errors have different orders (node-by-node contact makes the spatial
+error O(h), the trapezoidal rule's temporal error is O(dt^2)):
+
+* time: fixed mesh, dt = cfl * h / c_L halved down a ladder (far above the CFL step too); the reference of a
+  ladder is the Richardson extrapolation dt -> 0 of its three smallest steps (observed order printed);
+* space: fixed small cfl, mesh.size_contact halved; reference h -> 0 by Richardson of the three finest meshes;
+* solvers: KSP (CG + Jacobi / GAMG / block Jacobi, LU, Cholesky) and LCP (TAO types, projected Gauss-Seidel)
+  variants of one scheme on one mesh, compared with the same scheme's temporal reference;
+* pareto: single runs of the best scheme at large steps on the finer meshes, judged by their total error.
+
+Every run's total error is also taken against the h -> 0 limit of the space ladder (space and time together),
+the measure for choosing a mesh and a step, and the one the CalculiX peer of the issue is compared with.
+
+Every run also gets its errors against Hertz (quasi-static theory: not the exact answer of the dynamic
+problem, about 2 % off in contact time because of the waves in the ball). Output in --out (default
+benchmarks/out/study): runs/<id>/ (summary.json, history.csv, row.json), study.csv, study.md (tables, orders,
+chosen defaults), study.json and the log-log plots time_<h>um.png and space.png (error against wall time).
+
+Wall times include set-up (mesh read from the cache, assembly, Delassus columns) but not the Python start-up;
+forms carry dt as a literal, so a new dt costs a JIT compilation (about 0.3 s) on first use: the study warms
+the FFCx cache for each run first with a 3-step run of the same scheme and dt on the coarsest mesh
+(--no-warmup to skip). Peak memory is the resident-set high-water mark of each run (reset before it through
+/proc/self/clear_refs), the largest over ranks. Runs are serial unless the study itself runs under mpirun.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import math
+import os
+import re
+import sys
+import time
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from mpi4py import MPI  # noqa: E402
+
+from impact_fenicsx.scene import load_scene  # noqa: E402
+
+log = logging.getLogger("impact_fenicsx.study")
+
+BASE_SCENE = REPO / "scenes" / "thesis.toml"
+NO_VISCOSITY = ("viscosity.lambda_v=0", "viscosity.mu_v=0")
+DEFAULT_OUT = REPO / "benchmarks" / "out" / "study"
+TARGET = 0.005  # relative accuracy the defaults are chosen for (issue 5: 0.5 %)
+
+# The linear solver of the step (the [solver] section) and the contact LCP solver ([contact]).
+KSP = {
+    "lu": ("solver.ksp_type=preonly", "solver.pc_type=lu"),
+    "cholesky": ("solver.ksp_type=preonly", "solver.pc_type=cholesky"),
+    "cg+jacobi": ("solver.ksp_type=cg", "solver.pc_type=jacobi"),
+    "cg+gamg": ("solver.ksp_type=cg", "solver.pc_type=gamg"),
+    "cg+bjacobi": ("solver.ksp_type=cg", "solver.pc_type=bjacobi"),
+}
+LCP = {
+    **{t: ("contact.solver=tao", f"contact.tao_type={t}") for t in ("tron", "gpcg", "bnls", "blmvm", "bncg")},
+    "pgs": ("contact.solver=pgs",),
+}
+# Theoretical orders: trapezoidal rule in time; node-by-node contact (and the contact radius read off the
+# node spacing) in space.
+ORDER = {"time": 2.0, "space": 1.0}
+# Summary quantities compared with the references: (summary key, label, unit, scale to that unit).
+QUANTITIES = (
+    ("contact_time", "contact time", "us", 1e6),
+    ("max_contact_force", "peak force", "kN", 1e-3),
+    ("max_contact_radius", "contact radius", "mm", 1e3),
+    ("restitution", "restitution", "1", 1.0),
+)
+ACCURACY_KEYS = ("contact_time", "max_contact_force")  # the 0.5 % criterion of the defaults
+# The CalculiX 2.20 run of issue 5 (penalty contact, HHT, 40 um, dt = 0.1 us): 650 steps in 272 s.
+PEER = {
+    "name": "CalculiX (penalty, HHT, 40 um, dt 0.1 us)",
+    "contact_time": 44.74e-6,
+    "max_contact_force": 5.425e3,
+    "restitution": 0.9997,
+    "wall_time": 272.0,
+    "nsteps": 650,
+}
+
+
+# ------------------------------------------------------------------------------------------------ cases
+
+
+@dataclass(frozen=True)
+class Case:
+    """One run of the study: the thesis ball, inviscid, with this scheme, solvers, mesh and step."""
+
+    study: str  # "time", "space", "solvers" or "pareto"
+    scheme: str  # contact.scheme
+    ksp: str  # key of KSP
+    lcp: str  # key of LCP
+    size: float  # mesh.size_contact, m
+    cfl: float  # dt / (size / c_L)
+
+    @property
+    def method(self) -> str:
+        """Scheme and solvers: one line of the plots."""
+        return f"{self.scheme} {self.ksp} {self.lcp}"
+
+    @property
+    def id(self) -> str:
+        return f"{self.study}-{self.scheme}-{self.ksp}-{self.lcp}-h{self.size * 1e6:g}um-cfl{self.cfl:g}"
+
+    def overrides(self) -> list[str]:
+        return [
+            *NO_VISCOSITY,
+            f"contact.scheme={self.scheme}",
+            f"mesh.size_contact={self.size!r}",
+            f"time.cfl={self.cfl!r}",
+            *KSP[self.ksp],
+            *LCP[self.lcp],
+        ]
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The ladders of one study invocation (see `build_cases`)."""
+
+    time_sizes: tuple[float, ...] = (160e-6, 80e-6, 40e-6)
+    time_cfl: tuple[float, ...] = (0.25, 0.5, 1, 2, 4, 8, 16, 32, 64, 128, 256)
+    thesis_cfl: tuple[float, ...] = (0.125, 0.25, 0.5, 1, 2, 4, 8, 16, 32, 64, 128, 256)
+    schemes: tuple[str, ...] = ("thesis", "redistributed", "redistributed_newmark")
+    # mesh ladders (scheme, cfl, sizes); the first is the h -> 0 reference of the total errors. Newmark at
+    # cfl 4 has about the temporal error of the redistributed scheme at cfl 1 (0.01 %), at a quarter of the
+    # cost
+    space: tuple[tuple[str, float, tuple[float, ...]], ...] = (
+        ("redistributed_newmark", 4.0, (160e-6, 80e-6, 40e-6, 20e-6, 10e-6)),
+        ("redistributed", 1.0, (160e-6, 80e-6, 40e-6, 20e-6)),
+        ("thesis", 0.25, (160e-6, 80e-6, 40e-6)),
+    )
+    solver_size: float = 40e-6
+    solver_scheme: str = "redistributed"
+    solver_cfl: tuple[float, ...] = (1, 8, 64)
+    lcp_sizes: tuple[float, ...] = (160e-6, 40e-6)
+    lcp_cfl: tuple[float, ...] = (1, 8, 64)
+    # single runs of the best scheme on finer meshes at large steps (total error only): (scheme, size, cfl)
+    pareto: tuple[tuple[str, float, float], ...] = (
+        ("redistributed_newmark", 20e-6, 128),
+        ("redistributed_newmark", 20e-6, 256),
+        ("redistributed_newmark", 10e-6, 256),
+        ("redistributed_newmark", 10e-6, 512),
+    )
+    ksp: str = "lu"  # solvers of the time and space ladders
+    lcp: str = "tron"  # gpcg, the scene default, fails at some steps (see the solver study)
+    parts: tuple[str, ...] = ("time", "space", "solvers", "pareto")
+
+    @classmethod
+    def quick(cls) -> Plan:
+        """160 um only: the ladders of the test (seconds each)."""
+        return cls(
+            time_sizes=(160e-6,),
+            time_cfl=(1, 2, 4, 8, 16, 32),
+            thesis_cfl=(0.0625, 0.125, 0.25),
+            space=(("redistributed_newmark", 4.0, (160e-6, 80e-6, 40e-6)),),
+            solver_size=160e-6,
+            solver_cfl=(8,),
+            lcp_sizes=(160e-6,),
+            lcp_cfl=(8,),
+            pareto=(("redistributed_newmark", 80e-6, 64),),
+        )
+
+
+def build_cases(plan: Plan) -> list[Case]:
+    """All runs of `plan`, cheapest ladders first."""
+    cases: list[Case] = []
+    if "time" in plan.parts:
+        for size in sorted(plan.time_sizes, reverse=True):
+            for scheme in plan.schemes:
+                ladder = plan.thesis_cfl if scheme == "thesis" else plan.time_cfl
+                cases += [
+                    Case("time", scheme, plan.ksp, plan.lcp, size, c) for c in sorted(ladder, reverse=True)
+                ]
+    if "space" in plan.parts:
+        for scheme, cfl, sizes in plan.space:
+            if scheme in plan.schemes:
+                cases += [
+                    Case("space", scheme, plan.ksp, plan.lcp, s, cfl) for s in sorted(sizes, reverse=True)
+                ]
+    if "solvers" in plan.parts:
+        for cfl in plan.solver_cfl:
+            cases += [Case("solvers", plan.solver_scheme, k, plan.lcp, plan.solver_size, cfl) for k in KSP]
+        for size in plan.lcp_sizes:
+            for cfl in plan.lcp_cfl:
+                cases += [Case("solvers", plan.solver_scheme, plan.ksp, name, size, cfl) for name in LCP]
+    if "pareto" in plan.parts:
+        cases += [Case("pareto", scheme, plan.ksp, plan.lcp, size, cfl) for scheme, size, cfl in plan.pareto]
+    # a case in two studies is run once: later copies reuse the first run (same id apart from the study)
+    return cases
+
+
+# ------------------------------------------------------------------------------------------------ running
+
+
+def _peak_rss_kib() -> int:
+    """Resident-set high-water mark of this process in KiB (VmHWM), or ru_maxrss where /proc is missing."""
+    try:
+        return int(re.search(r"VmHWM:\s+(\d+)", Path("/proc/self/status").read_text()).group(1))
+    except (OSError, AttributeError):
+        import resource
+
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def _reset_peak_rss() -> bool:
+    """Reset VmHWM to the current resident set (Linux >= 4.0); False if not possible."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        return True
+    except OSError:
+        return False
+
+
+def _run_key(case: Case) -> str:
+    """Run folder name: the id without the study, so the same run in two studies is done once."""
+    return case.id.split("-", 1)[1]
+
+
+def _warm_up(case: Case, warm_size: float, out: Path, comm: MPI.Comm) -> None:
+    """Compile this case's dt-dependent forms on the coarsest mesh (3 steps), so its timing has no JIT."""
+    from impact_fenicsx.cli import run_scene
+
+    dt = case.cfl * case.size / load_scene(BASE_SCENE).wave_speed
+    overrides = [o for o in case.overrides() if not o.startswith(("time.cfl=", "mesh.size_contact="))]
+    overrides += [f"mesh.size_contact={warm_size!r}", f"time.dt={dt!r}", f"time.end={3 * dt!r}"]
+    try:
+        run_scene(load_scene(BASE_SCENE, overrides), out, comm, force=True, quiet=True)
+    except Exception as exc:  # noqa: BLE001 -- a warm-up failure is only a missed cache entry
+        log.debug("warm-up of %s failed: %s", case.id, exc)
+
+
+def run_case(
+    case: Case,
+    out: Path,
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    reuse: bool = False,
+    warm_size: float | None = None,
+) -> dict:
+    """Run one case into out/runs/<key>/ and return its row (inputs, results, timings). Collective.
+
+    A failed run (instability, LCP or KSP failure) gives a row with `status` "failed: ..." and no results.
+    With `reuse`, a finished run of the same scene in that folder is read back instead of run again.
+    """
+    from impact_fenicsx.cli import run_scene
+    from impact_fenicsx.simulation import plan_run
+
+    scene = load_scene(BASE_SCENE, case.overrides())
+    folder = out / "runs" / _run_key(case)
+    row_file = folder / "row.json"
+    if reuse and row_file.exists():
+        old = json.loads(row_file.read_text())
+        if old.get("scene") == scene.to_dict() and old.get("ranks") == comm.size:
+            old.update(asdict(case), method=case.method, id=case.id)
+            if old["status"] == "ok" and "contact_time_linear" not in old:
+                old["contact_time_linear"] = _release_time_linear(folder / "history.csv", old["dt"])
+            return old
+    if warm_size is not None:
+        _warm_up(case, warm_size, out / "runs" / "warm-up", comm)
+    row = dict(
+        asdict(case),
+        method=case.method,
+        id=case.id,
+        ranks=comm.size,
+        dt=scene.time_step,
+        scene=scene.to_dict(),
+        hertz=plan_run(scene).hertz,
+        load_average=os.getloadavg()[0],
+    )
+    reset = _reset_peak_rss()
+    t0 = time.perf_counter()
+    try:
+        summary = run_scene(scene, folder, comm, force=True, quiet=True)
+        row["status"] = "ok"
+    except Exception as exc:  # noqa: BLE001 -- a failed run is a result of the study (stability, solver)
+        summary = None
+        row["status"] = f"failed: {type(exc).__name__}: {str(exc).splitlines()[0]}"
+    row["run_wall_time"] = time.perf_counter() - t0
+    peak = comm.allreduce(_peak_rss_kib(), op=MPI.MAX)
+    row["peak_memory_mb"] = peak / 1024.0 if reset else None
+    row["process_peak_memory_mb"] = comm.allreduce(_max_rss_kib(), op=MPI.MAX) / 1024.0
+    if summary is not None:
+        row.update(_results(summary))
+        t_lin = _release_time_linear(folder / "history.csv", row["dt"]) if comm.rank == 0 else None
+        row["contact_time_linear"] = comm.bcast(t_lin, root=0)
+    if comm.rank == 0:
+        folder.mkdir(parents=True, exist_ok=True)
+        row_file.write_text(json.dumps(row, indent=1, default=float))
+    comm.Barrier()
+    return row
+
+
+def _release_time_linear(history: Path, dt: float) -> float | None:
+    """Contact time with the last force interval extrapolated to zero linearly in F (not in F^(2/3)).
+
+    At release only one or two nodes carry the force, and a node's force goes to zero linearly in time, so
+    the Hertz rule F^(2/3) ~ delta overshoots (and is then capped at one step). None when the history does
+    not hold the last two steps with force (it is thinned to about 2000 rows).
+    """
+    with open(history, newline="") as fh:
+        pts = [(float(r["time"]), float(r["contact_force"])) for r in csv.DictReader(fh)]
+    last = max((i for i, (_, f) in enumerate(pts) if f > 0.0), default=None)
+    if last is None or last == 0:
+        return None
+    (t0, f0), (t1, f1) = pts[last - 1], pts[last]
+    if abs(t1 - t0 - dt) > 1e-6 * dt or f0 <= f1:
+        return None
+    return t1 + f1 * dt / (f0 - f1)
+
+
+def _max_rss_kib() -> int:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def _results(s: dict) -> dict:
+    """The numbers of one summary the study uses."""
+    e0 = s["energy_initial"]
+    phases = s["phase_wall_times"]
+    return {
+        **{key: s[key] for key, *_ in QUANTITIES},
+        "rebound_speed": s["rebound_speed"],
+        "energy_drift": (s["energy_final"] - e0) / e0 if e0 else None,
+        "energy_max_rel_increase": s["energy_max_rel_increase"],
+        "hertz": s["hertz"],
+        "nsteps": s["nsteps"],
+        "ndofs": s["ndofs"],
+        "ncandidates": s["ncandidates"],
+        "wall_time": s["wall_time"],
+        "time_loop": phases["time_loop"],
+        "setup_time": phases["mesh"] + phases["assembly"] + phases["contact_setup"],
+        "phase_wall_times": phases,
+        "per_step_ms": 1e3 * phases["time_loop"] / max(s["nsteps"], 1),
+        "ksp_iterations": s["ksp_iterations"],
+        "ksp_per_step": s["ksp_iterations"] / max(s["nsteps"], 1),
+        "lcp_wall_time": s["lcp_wall_time"],
+        "lcp_iterations": s["lcp_iterations"],
+        "lcp_solves": s["lcp_solves"],
+        "ksp_name": s["ksp"],
+        "contact_solver": s["contact_solver"],
+        "warnings": s["warnings"],
+    }
+
+
+def run_cases(
+    cases: Sequence[Case],
+    out: Path,
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    reuse: bool = False,
+    warm_up: bool = True,
+) -> list[dict]:
+    """Run every case (a run shared by two studies once) and return the rows in case order. Collective."""
+    warm_size = max(c.size for c in cases) if warm_up and cases else None
+    done: dict[str, dict] = {}
+    rows = []
+    t_start = time.perf_counter()
+    for i, case in enumerate(cases, 1):
+        key = _run_key(case)
+        if key in done:
+            row = dict(done[key], **asdict(case), method=case.method, id=case.id)
+        else:
+            row = run_case(case, out, comm, reuse, warm_size)
+            done[key] = row
+        rows.append(row)
+        if comm.rank == 0:
+            status = (
+                row["status"]
+                if row["status"] != "ok"
+                else (
+                    f"t_c {row['contact_time'] * 1e6 if row['contact_time'] else float('nan'):.4f} us  "
+                    f"F {row['max_contact_force']:.2f} N  {row['nsteps']} steps  {row['wall_time']:.2f} s"
+                )
+            )
+            print(
+                f"[{i:3d}/{len(cases)} {time.perf_counter() - t_start:6.0f} s] {case.id}: {status}",
+                flush=True,
+            )
+    return rows
+
+
+# ------------------------------------------------------------------------------------------------ analysis
+
+
+def richardson(levels: Sequence[float], values: Sequence[float | None], order: float) -> dict:
+    """The limit level -> 0 of a ladder by Richardson extrapolation of its three finest levels.
+
+    With q1, q2, q3 at levels l, r l, r^2 l the observed order is p = log((q3 - q2) / (q2 - q1)) / log r and
+    the limit q1 + (q1 - q2) / (r^p - 1). The theoretical `order` is used instead when the differences
+    change sign or p falls outside [0.5, 4] (then the ladder is not in its asymptotic range: flagged), and
+    with only two levels. Equal finest values (a quantity read off the node spacing) are their own limit.
+
+    Returns dict(reference, observed_order, order_used, uncertainty = |reference - q1|, levels, note).
+    """
+    pts = sorted((lv, q) for lv, q in zip(levels, values, strict=True) if q is not None and math.isfinite(q))
+    out = {
+        "reference": None,
+        "observed_order": None,
+        "order_used": None,
+        "uncertainty": None,
+        "levels": [lv for lv, _ in pts[:3]],
+        "note": "",
+    }
+    if len(pts) < 2:
+        out["note"] = "fewer than two levels"
+        return out
+    (l1, q1), (l2, q2) = pts[0], pts[1]
+    r = l2 / l1
+    p = order
+    if q1 == q2:
+        out.update(reference=q1, uncertainty=0.0, note="finest two equal")
+        return out
+    if len(pts) >= 3:
+        l3, q3 = pts[2]
+        d1, d2 = q2 - q1, q3 - q2
+        if abs(l3 / l2 - r) > 1e-6 * r:
+            out["note"] = "levels not in a constant ratio; theoretical order"
+        elif d1 * d2 > 0:
+            p_obs = math.log(d2 / d1) / math.log(r)
+            out["observed_order"] = p_obs
+            if 0.5 <= p_obs <= 4.0:
+                p = p_obs
+            else:
+                out["note"] = f"observed order {p_obs:.2f} outside [0.5, 4]; theoretical order {order:g}"
+        else:
+            out["note"] = f"differences change sign; theoretical order {order:g}"
+    else:
+        out["note"] = f"two levels; theoretical order {order:g}"
+    ref = q1 + (q1 - q2) / (r**p - 1.0)
+    out.update(reference=ref, order_used=p, uncertainty=abs(ref - q1))
+    return out
+
+
+def pairwise_orders(levels: Sequence[float], errors: Sequence[float | None]) -> list[float | None]:
+    """log(e_{i+1} / e_i) / log(l_{i+1} / l_i) between neighbouring levels (finest first)."""
+    pts = sorted(zip(levels, errors, strict=True))
+    out = []
+    for (la, ea), (lb, eb) in zip(pts, pts[1:], strict=False):
+        ok = ea is not None and eb is not None and ea != 0 and eb != 0
+        out.append(math.log(abs(eb / ea)) / math.log(lb / la) if ok else None)
+    return out
+
+
+def _ladders(rows: Iterable[dict]) -> dict[tuple, list[dict]]:
+    """Rows of the time and space studies grouped into ladders: (study, method, fixed level) -> rows."""
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for row in rows:
+        if row["study"] == "time":
+            groups[("time", row["method"], row["size"])].append(row)
+        elif row["study"] == "space":
+            groups[("space", row["method"], row["cfl"])].append(row)
+    return groups
+
+
+def fitted_order(levels: Sequence[float], errors: Sequence[float | None]) -> float | None:
+    """Least-squares slope of log|error| against log(level) over a ladder without its finest level (whose
+    error is mostly the extrapolation's); None with fewer than three usable levels."""
+    pts = sorted((lv, abs(e)) for lv, e in zip(levels, errors, strict=True) if e)[1:]
+    if len(pts) < 3:
+        return None
+    xs = [math.log(lv) for lv, _ in pts]
+    ys = [math.log(e) for _, e in pts]
+    mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
+    sxx = sum((x - mx) ** 2 for x in xs)
+    return sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sxx if sxx else None
+
+
+def analyse(rows: list[dict], plan: Plan) -> dict:
+    """References, errors (added to the rows), observed orders, chosen defaults and the time-step advice.
+
+    Each row gets `errors` (against its ladder's reference: the dt -> 0 limit of its scheme on its mesh for
+    the time and solver studies, the h -> 0 limit for the space study), `total_errors` (against the h -> 0
+    limit of the redistributed space ladder: discretisation in space and time together) and `hertz_errors`.
+    """
+    ladders = {}
+    for (study, method, fixed), group in _ladders(rows).items():
+        ok = [r for r in group if r["status"] == "ok"]
+        level = (lambda r: r["dt"]) if study == "time" else (lambda r: r["size"])
+        entry = {"study": study, "method": method, "fixed": fixed, "quantities": {}}
+        for key, *_ in (*QUANTITIES, ("rebound_speed",)):
+            rich = richardson([level(r) for r in ok], [r.get(key) for r in ok], ORDER[study])
+            errors = [_rel(r.get(key), rich["reference"]) for r in ok]
+            rich["pairwise_orders"] = pairwise_orders([level(r) for r in ok], errors)
+            rich["fitted_order"] = fitted_order([level(r) for r in ok], errors)
+            entry["quantities"][key] = rich
+        ladders[(study, method, fixed)] = entry
+    space_ref = ladders.get(_space_reference_key(plan))
+    for r in rows:
+        if r["study"] == "space":
+            entry = ladders[("space", r["method"], r["cfl"])]
+        else:  # time, solvers and pareto: the dt -> 0 limit of the scheme on this mesh, where there is one
+            entry = ladders.get(("time", f"{r['scheme']} {plan.ksp} {plan.lcp}", r["size"]))
+        r["errors"] = _errors(r, entry)
+        r["total_errors"] = _errors(r, space_ref)
+        h = r.get("hertz") or {}
+        r["hertz_errors"] = {key: _rel(r.get(key), h.get(key)) for key, *_ in QUANTITIES if key in h}
+        r["steps_per_contact"] = (h["contact_time"] / r["dt"]) if h.get("contact_time") else None
+    return {
+        "ladders": list(ladders.values()),
+        "defaults": _defaults(rows, plan),
+        "advice": _advice(rows),
+        "solver_choice": _solver_choice(rows, plan),
+        "peer": _peer(rows, ladders, plan),
+    }
+
+
+def _space_reference_key(plan: Plan) -> tuple:
+    """Ladder key of the h -> 0 reference: the first mesh ladder of the plan."""
+    scheme, cfl, _ = plan.space[0]
+    return ("space", f"{scheme} {plan.ksp} {plan.lcp}", cfl)
+
+
+def _errors(row: dict, entry: dict | None) -> dict:
+    """Relative errors of a row's quantities against a ladder's references (None where there is none)."""
+    refs = entry["quantities"] if entry else {}
+    out = {key: _rel(row.get(key), refs.get(key, {}).get("reference")) for key, *_ in QUANTITIES}
+    out["contact_time_linear"] = _rel(
+        row.get("contact_time_linear"), refs.get("contact_time", {}).get("reference")
+    )
+    return out
+
+
+def _advice(rows: list[dict]) -> dict:
+    """Per scheme, over the time ladders of all meshes: the fewest steps per Hertz contact time N above
+    which every run kept contact time and peak force within TARGET, and the smallest cfl that went unstable.
+
+    min_steps is the smallest passing N such that every run with at least N steps passed; with no failure
+    in the tested range it is the smallest N tested (flagged by `bounded` = False).
+    """
+    out = {}
+    for scheme in sorted({r["scheme"] for r in rows if r["study"] == "time"}):
+        group = [
+            r for r in rows if r["study"] == "time" and r["scheme"] == scheme and r.get("steps_per_contact")
+        ]
+        unstable = [r["cfl"] for r in group if "InstabilityError" in r["status"]]
+        failing = [r["steps_per_contact"] for r in group if not _accurate(r)]
+        passing = sorted(r["steps_per_contact"] for r in group if _accurate(r))
+        worst_fail = max(failing, default=0.0)
+        above = [n for n in passing if n > worst_fail]
+        out[scheme] = {
+            "min_steps": above[0] if above else None,
+            "bounded": bool(failing),
+            "most_steps_failing": worst_fail or None,
+            "tested_steps": [
+                min(r["steps_per_contact"] for r in group),
+                max(r["steps_per_contact"] for r in group),
+            ],
+            "unstable_cfl": min(unstable, default=None),
+            "stable_cfl": max(
+                (
+                    r["cfl"]
+                    for r in group
+                    if r["status"] == "ok" and r["cfl"] < min(unstable, default=math.inf)
+                ),
+                default=None,
+            ),
+        }
+    return out
+
+
+def _rel(value, reference):
+    if value is None or reference is None or reference == 0:
+        return None
+    return value / reference - 1.0
+
+
+def _accurate(row: dict, target: float = TARGET) -> bool:
+    errs = row.get("errors") or {}
+    return row["status"] == "ok" and all(
+        errs.get(k) is not None and abs(errs[k]) <= target for k in ACCURACY_KEYS
+    )
+
+
+def _defaults(rows: list[dict], plan: Plan) -> dict:
+    """Per scheme and time-ladder mesh: the largest cfl with contact time and peak force within TARGET of
+    the ladder's reference at that cfl and at every smaller one, and what it costs."""
+    out = {}
+    for row_group in _ladders(rows).items():
+        (study, method, size), group = row_group
+        if study != "time":
+            continue
+        group = sorted(group, key=lambda r: r["cfl"])
+        best = None
+        for r in group:
+            if not _accurate(r):
+                break
+            best = r
+        first_fail = next((r for r in group if not _accurate(r)), None)
+        out[f"{method} @ {size * 1e6:g} um"] = {
+            "scheme": group[0]["scheme"],
+            "size": size,
+            "cfl": best["cfl"] if best else None,
+            "dt": best["dt"] if best else None,
+            "steps_per_contact": (best["hertz"]["contact_time"] / best["dt"]) if best else None,
+            "wall_time": best["wall_time"] if best else None,
+            "errors": best["errors"] if best else None,
+            "first_failing_cfl": first_fail["cfl"] if first_fail else None,
+            "first_failing_steps_per_contact": (first_fail["hertz"]["contact_time"] / first_fail["dt"])
+            if first_fail and first_fail.get("hertz")
+            else None,
+        }
+    return out
+
+
+def _solver_choice(rows: list[dict], plan: Plan) -> dict:
+    """Fastest KSP per cfl (total wall time) and fastest LCP solver per cfl (LCP wall time) among the solver
+    variants; a failed variant is listed with its failure."""
+    solver_rows = [r for r in rows if r["study"] == "solvers"]
+    ksp_rows: dict[tuple, list[dict]] = defaultdict(list)
+    lcp_rows: dict[tuple, list[dict]] = defaultdict(list)
+    for r in solver_rows:
+        if r["lcp"] == plan.lcp:
+            ksp_rows[(r["size"], r["cfl"])].append(r)
+        if r["ksp"] == plan.ksp:
+            lcp_rows[(r["size"], r["cfl"])].append(r)
+    out: dict[str, dict] = {"ksp": {}, "lcp": {}}
+    for kind, groups, cost in (("ksp", ksp_rows, "wall_time"), ("lcp", lcp_rows, "lcp_wall_time")):
+        for (size, cfl), group in sorted(groups.items()):
+            good = [r for r in group if r["status"] == "ok"]
+            if len({r[kind] for r in group}) < 2 or not good:
+                continue
+            best = min(good, key=lambda r: r[cost])
+            out[kind][f"h {size * 1e6:g} um, cfl {cfl:g}"] = {
+                kind: best[kind],
+                cost: best[cost],
+                "all": {r[kind]: (r[cost] if r["status"] == "ok" else r["status"]) for r in group},
+            }
+    return out
+
+
+def _peer(rows: list[dict], ladders: dict, plan: Plan) -> dict:
+    """The peer's numbers against our references, and our cheapest run at least as accurate.
+
+    "time 40 um": against the dt -> 0 limit of the redistributed scheme at 40 um, our candidates being the
+    40 um time-ladder runs of every scheme (errors against their own scheme's limit); "total h->0": against
+    the h -> 0 limit, our candidates being every run (total errors). At least as accurate means contact
+    time and peak force errors no larger than the peer's.
+    """
+    out = {"peer": PEER, "against": {}}
+    method = f"redistributed {plan.ksp} {plan.lcp}"
+    for label, key, field, select in (
+        (
+            "time 40 um",
+            ("time", method, 40e-6),
+            "errors",
+            lambda r: r["study"] == "time" and r["size"] == 40e-6,
+        ),
+        ("total h->0", _space_reference_key(plan), "total_errors", lambda r: True),
+    ):
+        entry = ladders.get(key)
+        if not entry:
+            continue
+        errs = {
+            k: _rel(PEER[k], entry["quantities"][k]["reference"])
+            for k in ("contact_time", "max_contact_force", "restitution")
+        }
+        cands = [
+            r
+            for r in rows
+            if r["status"] == "ok"
+            and select(r)
+            and all(r[field][k] is not None and abs(r[field][k]) <= abs(errs[k]) for k in ACCURACY_KEYS)
+        ]
+        best = min(cands, key=lambda r: r["wall_time"]) if cands else None
+        out["against"][label] = {
+            "peer_errors": errs,
+            "ours": best
+            and {
+                "id": best["id"],
+                "wall_time": best["wall_time"],
+                "errors": best[field],
+                "speed_up": PEER["wall_time"] / best["wall_time"],
+            },
+        }
+    return out
+
+
+# ------------------------------------------------------------------------------------------------ output
+
+CSV_COLUMNS = (
+    "study",
+    "scheme",
+    "ksp",
+    "lcp",
+    "size",
+    "cfl",
+    "dt",
+    "steps_per_contact",
+    "status",
+    "ndofs",
+    "ncandidates",
+    "nsteps",
+    "contact_time",
+    "max_contact_force",
+    "max_contact_radius",
+    "restitution",
+    "rebound_speed",
+    "err_contact_time",
+    "err_max_contact_force",
+    "err_max_contact_radius",
+    "err_restitution",
+    "contact_time_linear",
+    "err_contact_time_linear",
+    "total_err_contact_time",
+    "total_err_max_contact_force",
+    "total_err_max_contact_radius",
+    "total_err_restitution",
+    "hertz_err_contact_time",
+    "hertz_err_max_contact_force",
+    "hertz_err_max_contact_radius",
+    "energy_drift",
+    "energy_max_rel_increase",
+    "wall_time",
+    "setup_time",
+    "time_loop",
+    "per_step_ms",
+    "ksp_iterations",
+    "ksp_per_step",
+    "lcp_wall_time",
+    "lcp_iterations",
+    "peak_memory_mb",
+    "load_average",
+)
+
+
+def write_csv(rows: list[dict], path: Path) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_COLUMNS)
+        for r in rows:
+            flat = dict(r)
+            for key, v in (r.get("errors") or {}).items():
+                flat[f"err_{key}"] = v
+            for key, v in (r.get("hertz_errors") or {}).items():
+                flat[f"hertz_err_{key}"] = v
+            for key, v in (r.get("total_errors") or {}).items():
+                flat[f"total_err_{key}"] = v
+            w.writerow([_csv_value(flat.get(c)) for c in CSV_COLUMNS])
+
+
+def _csv_value(v):
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return f"{v:.10g}"
+    return v
+
+
+def _pct(v, digits: int = 3) -> str:
+    return "" if v is None else f"{100 * v:+.{digits}f}"
+
+
+def _num(v, fmt: str) -> str:
+    return "" if v is None else format(v, fmt)
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """One line per run: the settings, the results with their errors, and the cost."""
+    head = (
+        "| study | scheme | KSP | LCP | h um | cfl | steps/t_H | t_c us | err % | F kN | err % | a mm "
+        "| err % | COR | err ppm | E drift | t_c lin. err % | vs Hertz t_c % / F % | wall s | ms/step "
+        "| KSP it/step "
+        "| LCP s | MB |"
+    )
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in rows:
+        if r["status"] != "ok":
+            lines.append(
+                f"| {r['study']} | {r['scheme']} | {r['ksp']} | {r['lcp']} | {r['size'] * 1e6:g} | "
+                f"{r['cfl']:g} | | {r['status'][:90]} |" + " |" * 16
+            )
+            continue
+        e, he = r["errors"], r["hertz_errors"]
+        ct = r["contact_time"]
+        cor_err = None if e.get("restitution") is None else 1e6 * e["restitution"]
+        lines.append(
+            f"| {r['study']} | {r['scheme']} | {r['ksp']} | {r['lcp']} | {r['size'] * 1e6:g} | {r['cfl']:g} "
+            f"| {_num(r['steps_per_contact'], '.0f')} | {_num(ct and ct * 1e6, '.4f')} "
+            f"| {_pct(e['contact_time'])} "
+            f"| {r['max_contact_force'] * 1e-3:.4f} | {_pct(e['max_contact_force'])} "
+            f"| {r['max_contact_radius'] * 1e3:.4f} | {_pct(e['max_contact_radius'], 2)} "
+            f"| {_num(r['restitution'], '.6f')} | {_num(cor_err, '+.1f')} | {r['energy_drift']:+.1e} "
+            f"| {_pct(e.get('contact_time_linear'))} "
+            f"| {_pct(he.get('contact_time'), 2)} / {_pct(he.get('max_contact_force'), 2)} "
+            f"| {r['wall_time']:.2f} | {r['per_step_ms']:.3f} | {r['ksp_per_step']:.1f} "
+            f"| {r['lcp_wall_time']:.2f} "
+            f"| {_num(r['peak_memory_mb'], '.0f')} |"
+        )
+    return "\n".join(lines)
+
+
+def orders_text(analysis: dict) -> str:
+    """The references and observed orders of every ladder, one line per quantity."""
+    lines = []
+    for entry in analysis["ladders"]:
+        fixed = (
+            f"h = {entry['fixed'] * 1e6:g} um" if entry["study"] == "time" else f"cfl = {entry['fixed']:g}"
+        )
+        lines.append(f"{entry['study']} ladder, {entry['method']}, {fixed}:")
+        for key, rich in entry["quantities"].items():
+            p = rich["observed_order"]
+            pw = ", ".join("-" if v is None else f"{v:.2f}" for v in rich["pairwise_orders"])
+            ref = rich["reference"]
+            lines.append(
+                f"  {key:20s} reference {'' if ref is None else f'{ref:.8g}':>14s} "
+                f"(+- {_num(rich['uncertainty'], '.2g')})  observed order "
+                f"{'n/a' if p is None else f'{p:.2f}'}  used {_num(rich['order_used'], '.2f')}  "
+                f"fitted {_num(rich['fitted_order'], '.2f')}  pairwise (fine -> coarse) [{pw}] "
+                f"{rich['note']}"
+            )
+    return "\n".join(lines)
+
+
+def defaults_text(analysis: dict) -> str:
+    lines = [
+        f"Largest cfl with contact time and peak force within {100 * TARGET:g} % of the ladder's dt -> 0 "
+        "reference (and every smaller cfl too):"
+    ]
+    for name, d in analysis["defaults"].items():
+        if d["cfl"] is None:
+            lines.append(f"  {name}: none of the ladder")
+            continue
+        e = d["errors"]
+        lines.append(
+            f"  {name}: cfl {d['cfl']:g} (dt {d['dt'] * 1e9:.2f} ns, {d['steps_per_contact']:.0f} steps "
+            f"per Hertz contact time), wall {d['wall_time']:.2f} s, errors t_c "
+            f"{_pct(e['contact_time'])} %, F {_pct(e['max_contact_force'])} %; next cfl "
+            f"{_num(d['first_failing_cfl'], 'g')} "
+            f"({_num(d['first_failing_steps_per_contact'], '.0f')} steps/t_H) fails"
+        )
+    lines.append(
+        "Time-step advice (impact_fenicsx/advice.py), over the time ladders of all meshes: fewest steps per "
+        "Hertz contact time above which every run was within the target, and the stability limit:"
+    )
+    for scheme, a in analysis["advice"].items():
+        lo, hi = a["tested_steps"]
+        lines.append(
+            f"  {scheme}: min_steps {_num(a['min_steps'], '.0f')} "
+            + (f"(bounded by a failure at {a['most_steps_failing']:.0f}" if a["bounded"] else "(no failure")
+            + f" in the tested {lo:.0f}..{hi:.0f}); unstable from cfl {_num(a['unstable_cfl'], 'g')}, "
+            f"stable up to cfl {_num(a['stable_cfl'], 'g')}"
+        )
+    ch = analysis["solver_choice"]
+    for cfl, c in ch["ksp"].items():
+        alls = ", ".join(
+            f"{k} {v:.2f} s" if isinstance(v, float) else f"{k} {v[:60]}" for k, v in c["all"].items()
+        )
+        lines.append(f"  fastest KSP at {cfl}: {c['ksp']} ({alls})")
+    for cfl, c in ch["lcp"].items():
+        alls = ", ".join(
+            f"{k} {v:.3f} s" if isinstance(v, float) else f"{k} {v[:60]}" for k, v in c["all"].items()
+        )
+        lines.append(f"  fastest LCP at {cfl} (LCP wall time): {c['lcp']} ({alls})")
+    for label, a in analysis["peer"]["against"].items():
+        pe = a["peer_errors"]
+        ours = a["ours"]
+        txt = (
+            f"  peer vs our {label} reference: t_c {_pct(pe['contact_time'], 2)} %, F "
+            f"{_pct(pe['max_contact_force'], 2)} %, COR {_pct(pe['restitution'], 3)} %; "
+        )
+        txt += (
+            f"our cheapest run at least as accurate: {ours['id']} in {ours['wall_time']:.2f} s "
+            f"({ours['speed_up']:.0f}x faster than 272 s)"
+            if ours
+            else "no run of ours in that ladder as accurate"
+        )
+        lines.append(txt)
+    return "\n".join(lines)
+
+
+def plot(rows: list[dict], analysis: dict, out: Path) -> list[Path]:
+    """Log-log error against wall time, one line per method: time_<h>um.png per time-ladder mesh (temporal
+    error against the scheme's dt -> 0 limit on that mesh) and total.png (every run against the h -> 0
+    limit). Labels on the points: cfl (time) or h in um (space)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = (
+        ("contact_time", "contact time"),
+        ("max_contact_force", "peak force"),
+        ("restitution", "restitution (rebound speed)"),
+        ("energy_drift", "energy drift |E_end/E_0 - 1|"),
+    )
+    figures = [
+        (f"time_{size * 1e6:g}um", "errors", size)
+        for size in sorted({r["size"] for r in rows if r["study"] == "time"})
+    ]
+    if any(r["study"] == "space" for r in rows):
+        figures.append(("total", "total_errors", None))
+    paths = []
+    for name, field, size in figures:
+        if size is None:  # the thesis scheme's time ladders are left out here (its mesh ladder is shown)
+            sel = [
+                r
+                for r in rows
+                if r["status"] == "ok"
+                and (r["study"] in ("space", "pareto") or (r["study"] == "time" and r["scheme"] != "thesis"))
+            ]
+        else:
+            sel = [r for r in rows if r["status"] == "ok" and r["size"] == size and r["study"] == "time"]
+        fig, axes = plt.subplots(2, 2, figsize=(12, 9))
+        for ax, (key, title) in zip(axes.flat, panels, strict=True):
+            lines = defaultdict(list)
+            for r in sel:
+                e = abs(r["energy_drift"]) if key == "energy_drift" else r[field].get(key)
+                if e is None:
+                    continue
+                if r["study"] == "space":
+                    label, tag = f"{r['method']}, cfl {r['cfl']:g}, h ladder", r["size"] * 1e6
+                elif r["study"] == "solvers":
+                    label, tag = f"{r['method']} (solver variant)", r["cfl"]
+                elif r["study"] == "pareto":
+                    label, tag = (
+                        f"{r['method']}, large steps on fine meshes",
+                        f"{r['size'] * 1e6:g}um/{r['cfl']:g}",
+                    )
+                else:
+                    label, tag = r["method"] + (f", {r['size'] * 1e6:g} um" if size is None else ""), r["cfl"]
+                lines[(r["study"], label)].append((r["wall_time"], max(abs(e), 1e-8), tag))
+            for (st, label), pts in sorted(lines.items()):
+                pts.sort()
+                xs, ys, tags = zip(*pts, strict=True)
+                ax.loglog(
+                    xs,
+                    ys,
+                    {"solvers": "x:", "space": "s-", "pareto": "D"}.get(st, "o-"),
+                    ms=4,
+                    lw=1,
+                    label=label,
+                )
+                if st != "solvers":
+                    for x, y, t in zip(xs, ys, tags, strict=True):
+                        ax.annotate(
+                            t if isinstance(t, str) else f"{t:g}",
+                            (x, y),
+                            fontsize=6,
+                            xytext=(2, 2),
+                            textcoords="offset points",
+                        )
+            against = analysis["peer"]["against"].get("total h->0" if size is None else "time 40 um")
+            if key != "energy_drift" and against and (size is None or size == 40e-6):
+                ax.loglog(
+                    [PEER["wall_time"]],
+                    [abs(against["peer_errors"][key])],
+                    "k*",
+                    ms=11,
+                    label="CalculiX peer, 272 s",
+                )
+            if key in ACCURACY_KEYS:
+                ax.axhline(TARGET, color="grey", lw=0.8, ls="--")
+            ax.set_title(title, fontsize=10)
+            ax.set_xlabel("wall time per run (s), 1 rank, set-up included")
+            ax.set_ylabel("|relative error|" if key != "energy_drift" else "|energy drift|")
+            ax.grid(True, which="both", lw=0.3)
+        handles, labels = axes.flat[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7)
+        what = (
+            f"temporal error at h = {size * 1e6:g} um against each scheme's dt -> 0 limit (labels: cfl)"
+            if size is not None
+            else "total error against the h -> 0 limit (labels: cfl, or h in um)"
+        )
+        fig.suptitle(f"Thesis ball (R 1 cm, 2 m/s, inviscid): {what}; dashed: 0.5 %", fontsize=10)
+        fig.tight_layout(rect=(0, 0.03 + 0.018 * math.ceil(len(labels) / 3), 1, 1))
+        path = out / f"{name}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    if any(r["study"] == "solvers" for r in rows):
+        paths.append(_plot_solvers(rows, out, plt))
+    return paths
+
+
+def _plot_solvers(rows: list[dict], out: Path, plt) -> Path:
+    """solvers.png: wall time per run against cfl per KSP, and LCP time against cfl per LCP solver."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
+    for ax, kind, cost, title in (
+        (axes[0], "ksp", "wall_time", "step solver (LCP: tron): wall time per run"),
+        (axes[1], "lcp", "lcp_wall_time", "LCP solver (step: LU): LCP wall time per run"),
+    ):
+        other = "lcp" if kind == "ksp" else "ksp"
+        fixed = "tron" if kind == "ksp" else "lu"
+        lines = defaultdict(list)
+        for r in rows:
+            if r["study"] == "solvers" and r[other] == fixed:
+                lines[(r["size"], r[kind])].append((r["cfl"], r.get(cost) if r["status"] == "ok" else None))
+        for (size, name), pts in sorted(lines.items()):
+            pts.sort()
+            good = [(c, t) for c, t in pts if t is not None]
+            if good:
+                (line,) = ax.loglog(
+                    *zip(*good, strict=True),
+                    "o-" if size == max(k[0] for k in lines) else "s--",
+                    ms=4,
+                    label=f"{name}, {size * 1e6:g} um",
+                )
+                bad = [c for c, t in pts if t is None]
+                if bad:
+                    ax.plot(bad, [min(t for _, t in good)] * len(bad), "X", ms=9, color=line.get_color())
+        ax.set_xlabel("cfl = dt c_L / h")
+        ax.set_ylabel("s")
+        ax.set_title(title + " (X: failed)", fontsize=10)
+        ax.grid(True, which="both", lw=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = out / "solvers.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_outputs(rows: list[dict], analysis: dict, out: Path, command: str) -> dict[str, Path]:
+    """study.csv, study.md, study.json and the plots (rank 0 only)."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(rows, out / "study.csv")
+    text = "\n\n".join(
+        [
+            f"# Error against run time\n\nReproduce: `{command}`",
+            "## Runs\n\n" + markdown_table(rows),
+            "## References and observed orders\n\n```\n" + orders_text(analysis) + "\n```",
+            "## Chosen settings\n\n```\n" + defaults_text(analysis) + "\n```",
+        ]
+    )
+    (out / "study.md").write_text(text + "\n")
+    slim = [{k: v for k, v in r.items() if k != "scene"} for r in rows]
+    (out / "study.json").write_text(
+        json.dumps({"command": command, "rows": slim, "analysis": analysis}, indent=1, default=_json_default)
+    )
+    paths = {"csv": out / "study.csv", "md": out / "study.md", "json": out / "study.json"}
+    for p in plot(rows, analysis, out):
+        paths[p.stem] = p
+    return paths
+
+
+def _json_default(obj):
+    if isinstance(obj, tuple):
+        return list(obj)
+    return float(obj)
+
+
+# ------------------------------------------------------------------------------------------------ entry
+
+
+def run_study(
+    plan: Plan = Plan(),
+    out: Path = DEFAULT_OUT,
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    reuse: bool = False,
+    warm_up: bool = True,
+    command: str = "",
+) -> tuple[list[dict], dict]:
+    """Run the ladders of `plan`, analyse them and write the outputs into `out`. Collective.
+
+    Returns (rows, analysis): one dict per run (with `errors` against its ladder's reference) and the
+    references, orders, chosen defaults and solver choices.
+    """
+    from impact_fenicsx.cli import setup_logging
+
+    setup_logging(quiet=True)
+    out = Path(out)
+    rows = run_cases(build_cases(plan), out, comm, reuse, warm_up)
+    analysis = analyse(rows, plan)
+    if comm.rank == 0:
+        write_outputs(rows, analysis, out, command)
+    return rows, analysis
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    return tuple(float(x) for x in text.split(",") if x.strip())
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = Plan()
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] + " See the module docstring.")
+    p.add_argument(
+        "--out", type=Path, default=DEFAULT_OUT, help="output folder (default benchmarks/out/study)"
+    )
+    p.add_argument("--parts", default=",".join(d.parts), help="studies to run: time,space,solvers")
+    p.add_argument("--quick", action="store_true", help="160 um ladders only (the test's size)")
+    p.add_argument(
+        "--schemes", default=",".join(d.schemes), help="contact schemes of the time and space studies"
+    )
+    p.add_argument(
+        "--time-sizes", type=_floats, help=f"meshes of the time ladders, m (default {d.time_sizes})"
+    )
+    p.add_argument(
+        "--time-levels", type=_floats, help=f"cfl ladder of the stable schemes (default {d.time_cfl})"
+    )
+    p.add_argument(
+        "--thesis-levels", type=_floats, help=f"cfl ladder of the thesis scheme (default {d.thesis_cfl})"
+    )
+    p.add_argument(
+        "--space",
+        action="append",
+        metavar="SCHEME:CFL:H1,H2,...",
+        help="a mesh ladder (repeatable; the first is the h -> 0 reference), e.g. "
+        "redistributed_newmark:4:160e-6,80e-6,40e-6,20e-6,10e-6 (default: "
+        + "; ".join(f"{s}:{c:g}:{','.join(f'{h:g}' for h in hs)}" for s, c, hs in d.space)
+        + ")",
+    )
+    p.add_argument(
+        "--solver-cfl", type=_floats, help=f"cfl values of the KSP variants (default {d.solver_cfl})"
+    )
+    p.add_argument(
+        "--reuse", action="store_true", help="read back finished runs of the same scene from --out"
+    )
+    p.add_argument("--no-warmup", action="store_true", help="do not pre-compile each run's forms")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    plan = Plan.quick() if args.quick else Plan()
+    changes = {"parts": tuple(args.parts.split(",")), "schemes": tuple(args.schemes.split(","))}
+    for name, field_name in (
+        ("time_sizes", "time_sizes"),
+        ("time_levels", "time_cfl"),
+        ("thesis_levels", "thesis_cfl"),
+        ("solver_cfl", "solver_cfl"),
+    ):
+        if getattr(args, name) is not None:
+            changes[field_name] = getattr(args, name)
+    if args.space:
+        changes["space"] = tuple(
+            (t.split(":")[0], float(t.split(":")[1]), _floats(t.split(":")[2])) for t in args.space
+        )
+    plan = Plan(**{**asdict(plan), **changes})
+    command = "scripts/in-env python3 benchmarks/study.py " + " ".join(
+        argv if argv is not None else sys.argv[1:]
+    )
+    rows, analysis = run_study(
+        plan, args.out, MPI.COMM_WORLD, args.reuse, not args.no_warmup, command.strip()
+    )
+    if MPI.COMM_WORLD.rank == 0:
+        print(orders_text(analysis))
+        print(defaults_text(analysis))
+        print(f"wrote {args.out}/study.csv, study.md, study.json and the plots")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
