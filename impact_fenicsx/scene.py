@@ -45,10 +45,15 @@ __all__ = [
 
 DEFAULT_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "thesis.toml"
 DICT_SCENE_NAME = "scene"  # scene name of a scene built from a dict without `name`
-# dt = DEFAULT_CFL[contact.scheme] * mesh.size_contact / c_L when neither time.dt nor time.cfl is given.
-# The thesis scheme keeps the thesis's choice (about dx / 4 c); the redistributed default comes from the
-# error-against-run-time study (benchmarks/study.py): the cheapest step within 0.5 % of the reference.
+# Default time step when neither time.dt nor time.cfl is given. The thesis scheme keeps the thesis's choice,
+# dt = 0.25 size_contact / c_L (about dx / 4 c, eq. 4.2). For the redistributed schemes the error-against-
+# run-time study (benchmarks/study.py, docs/study.md) found the temporal error of contact time and peak force
+# to depend on the number of steps per contact time, not on the mesh: the default is the cheapest number of
+# steps per Hertz contact time that kept both within 0.5 % on every mesh (advice.MIN_STEPS_PER_CONTACT),
+# twice that for Newmark, whose energy rises at release with fewer steps. Without an impact (a ball at rest)
+# they fall back to DEFAULT_CFL.
 DEFAULT_CFL = {"thesis": 0.25, "redistributed": 8.0, "redistributed_newmark": 8.0}
+DEFAULT_STEPS_PER_CONTACT = {"redistributed": 214, "redistributed_newmark": 107}
 OUTPUT_FIELDS = ("displacement", "velocity", "stress", "max_shear", "von_mises", "contact_pressure")
 STRESS_FIELDS = ("stress", "max_shear", "von_mises", "contact_pressure")  # output fields that need stress.enabled = true
 
@@ -191,8 +196,10 @@ class ContactConfig:
 class SolverConfig:
     """[solver]: linear solver of the implicit step (PETSc options -step_ksp_type etc.)."""
 
-    ksp_type: str = _key(STR, "cg", choices=("cg", "preonly", "gmres", "minres"))
-    pc_type: str = _key(STR, "jacobi", choices=("jacobi", "gamg", "cholesky", "lu", "bjacobi", "icc", "none", "sor"))
+    # default: a direct solve (LU of the 2x2-block matrix, factorised once); the study found it the fastest
+    # at every step size here (CG + Jacobi 3.6x slower at 1 h/c_L, 22x at 64 h/c_L)
+    ksp_type: str = _key(STR, "preonly", choices=("cg", "preonly", "gmres", "minres"))
+    pc_type: str = _key(STR, "lu", choices=("jacobi", "gamg", "cholesky", "lu", "bjacobi", "icc", "none", "sor"))
     rtol: float = _key(FLOAT, 1e-10, gt=0.0, lt=1.0)  # 1
     atol: float = _key(FLOAT, 1e-50, ge=0.0)  # residual norm, N (force units)
     max_it: int = _key(INT, 10000, ge=1)  # iterations
@@ -274,9 +281,15 @@ class Scene:
 
     @property
     def time_step(self) -> float:
-        """Time step in s: time.dt, else (time.cfl or the scheme's default) * mesh.size_contact / c_L."""
+        """Time step in s: time.dt, else time.cfl * size_contact / c_L, else the scheme's default (above)."""
         if self.time.dt is not None:
             return self.time.dt
+        if self.time.cfl is None and self.contact.scheme in DEFAULT_STEPS_PER_CONTACT and self.impact_speed > 0:
+            from .hertz import HertzImpact
+
+            b = self.ball
+            t_c = HertzImpact(b.radius, b.density, b.youngs_modulus, b.poisson_ratio, self.impact_speed).contact_time
+            return t_c / DEFAULT_STEPS_PER_CONTACT[self.contact.scheme]
         cfl = DEFAULT_CFL[self.contact.scheme] if self.time.cfl is None else self.time.cfl
         return cfl * self.mesh.size_contact / self.ball.wave_speed
 

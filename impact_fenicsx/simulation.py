@@ -28,6 +28,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from . import operators as ops
+from .advice import time_step_advice
 from .contact import CandidateSet, ContactError, certificate, check_ksp, delassus_responses, make_lcp
 from .hertz import HertzImpact, static_contact
 from .integrator import Material, RedistributedNewmark, RedistributedTrapezoidal, ThesisTrapezoidal
@@ -167,7 +168,9 @@ def plan_run(scene) -> RunPlan:
         raise ValueError(f"time.dt = {dt:.3e} s is longer than the simulated time {(end or max_end):.3e} s")
     expected_steps = (end or (hertz["contact_time"] + margin)) / dt
     history_every = max(1, int(expected_steps // 2000))
-    return RunPlan(v, hertz, a_ref, cand, refine, dt, cfl_step, end, max_end, margin, history_every, warnings)
+    plan = RunPlan(v, hertz, a_ref, cand, refine, dt, cfl_step, end, max_end, margin, history_every, warnings)
+    warnings += time_step_advice(scene, plan)  # plan.warnings is this same list
+    return plan
 
 
 class ImpactSimulation:
@@ -485,9 +488,9 @@ class ImpactSimulation:
             shutil.rmtree(tmp, ignore_errors=True)
             tmp.mkdir(parents=True)
         comm.Barrier()
-        arrays = {name: vec.array_r.copy() for name, vec in self._checkpoint_vectors().items()}
-        lo, hi = self.V.dofmap.index_map.local_range
-        arrays["_owned_nodes"] = np.array([lo, hi])
+        # values by node, with the node coordinates: the mesh partition may differ between runs
+        arrays = {name: vec.array_r.reshape(-1, 2).copy() for name, vec in self._checkpoint_vectors().items()}
+        arrays["_coordinates"] = self._owned_node_coordinates()
         np.savez(tmp / f"rank{comm.rank}.npz", **arrays)
         comm.Barrier()
         if comm.rank == 0:
@@ -508,6 +511,10 @@ class ImpactSimulation:
             shutil.rmtree(old, ignore_errors=True)
         comm.Barrier()
 
+    def _owned_node_coordinates(self) -> np.ndarray:
+        n = self.V.dofmap.index_map.size_local
+        return np.ascontiguousarray(self.V.tabulate_dof_coordinates()[:n, :2])
+
     def load_checkpoint(self, folder: Path) -> dict:
         """Restore the state written by save_checkpoint; refuse a different scene, mesh or rank count.
 
@@ -524,12 +531,19 @@ class ImpactSimulation:
             problems.append(f"the checkpoint was written by {meta['ranks']} ranks, this run has {self.comm.size}")
         if problems:
             raise CheckpointError(f"cannot resume from {path}: " + "; ".join(problems))
-        data = np.load(path / f"rank{self.comm.rank}.npz")
-        lo, hi = self.V.dofmap.index_map.local_range
-        if not np.array_equal(data["_owned_nodes"], [lo, hi]):
-            raise CheckpointError(f"cannot resume from {path}: the mesh partition differs")
+        # every rank reads all rank files and picks its own nodes by their coordinates (the same floats: both
+        # runs read the same mesh file)
+        parts = [np.load(path / f"rank{r}.npz") for r in range(meta["ranks"])]
+        keys = np.concatenate([p["_coordinates"] for p in parts]).view(np.complex128).ravel()
+        order = np.argsort(keys)
+        mine = self._owned_node_coordinates().view(np.complex128).ravel()
+        pos = np.searchsorted(keys[order], mine)
+        pos = np.minimum(pos, len(keys) - 1)
+        if not np.array_equal(keys[order][pos], mine):
+            raise CheckpointError(f"cannot resume from {path}: its nodes are not those of this mesh")
+        rows = order[pos]
         for name, vec in self._checkpoint_vectors().items():
-            vec.array[:] = data[name]
+            vec.array[:] = np.concatenate([p[name] for p in parts])[rows].ravel()
         st = meta["state"]
         st["lam"] = np.array(st["lam"])
         st["g"] = np.array(st["g"])

@@ -136,7 +136,8 @@ def test_unwritable_output_folder_is_named(tmp_path):
 # the stress monitor on a long coarse drop: a sample every 200 steps (about 60, and the snapshot times) and a
 # von Mises frame in stress.xdmf every 2000 steps; about 11 700 steps, 10 s
 STRESS = ["--set", "contact.scheme=thesis", "--set", "time.cfl=0.15", "--set", "stress.enabled=true",
-          "--set", "stress.every=200", "--set", 'output.fields=["von_mises"]', "--set", "output.every=2000"]
+          "--set", "stress.every=200", "--set", 'output.fields=["von_mises"]', "--set", "output.every=2000",
+          "--set", "output.checkpoint_every=2500"]
 
 
 @pytest.mark.subprocess
@@ -148,16 +149,9 @@ def test_sigterm_then_resume_with_stresses_gives_the_uninterrupted_results(tmp_p
     proc = run_python(["run.py", COARSE, "--out", str(full), "--quiet", *STRESS])
     assert proc.returncode == 0, proc.stderr
     proc = _start([COARSE, "--out", str(killed), *STRESS], 1)
-    # SIGTERM at the first progress line (5 s of stepping): well into the run, past several stress samples
-    # and XDMF frames, whatever the machine's speed
-    deadline = time.time() + 300
-    line = ""
-    while not line.startswith("  t =") and time.time() < deadline:
-        line = proc.stdout.readline()
-        if not line and proc.poll() is not None:
-            break
-    proc.send_signal(signal.SIGTERM)
-    proc.communicate(timeout=300)
+    # SIGTERM once the first periodic checkpoint (step 2500) exists: well into the run, past several stress
+    # samples and XDMF frames, whatever the machine's speed
+    _kill_mid_run(proc, killed, delay=0.3)
     assert proc.returncode != 0
     step = int((killed / "interrupted.txt").read_text().split(" at step ")[1].split()[0])
     nsteps = json.loads((full / "summary.json").read_text())["nsteps"]

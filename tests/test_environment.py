@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import textwrap
 
 import numpy as np
@@ -91,8 +92,8 @@ def test_dolfinx_assembles_under_mpirun(tmp_path):
     """))
     proc = run_python([str(script)], ranks=2, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("rank ")]
-    assert len(lines) == 2, proc.stdout + proc.stderr
-    assert sorted(ln.split(":")[0] for ln in lines) == ["rank 0 of 2", "rank 1 of 2"]
-    for ln in lines:
-        assert float(ln.rsplit(" ", 1)[1]) == pytest.approx(1.0, abs=1e-12)
+    # mpirun merges the ranks' output streams, so two reports may share a line: find them anywhere
+    reports = re.findall(r"rank (\d) of 2: rows \((\d+), (\d+)\) area (\d\.\d{12})", proc.stdout)
+    assert sorted(r[0] for r in reports) == ["0", "1"], proc.stdout + proc.stderr
+    for _, _, _, area in reports:
+        assert float(area) == pytest.approx(1.0, abs=1e-12)

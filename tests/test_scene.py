@@ -11,6 +11,7 @@ import pytest
 from impact_fenicsx.scene import (
     DEFAULT_CFL,
     DEFAULT_SCENE,
+    DEFAULT_STEPS_PER_CONTACT,
     BallConfig,
     Scene,
     SceneError,
@@ -49,14 +50,15 @@ def test_defaults_from_minimal_file(tmp_path):
     m = s.mesh
     assert (m.size_contact, m.size_far, m.refine_radius, m.degree) == (40e-6, 1e-3, None, 1)
     assert (s.time.dt, s.time.cfl, s.time.end, s.time.max_steps) == (None, None, None, 10_000_000)
-    assert s.time_step == pytest.approx(DEFAULT_CFL["redistributed"] * 40e-6 / b.wave_speed, rel=1e-15)
+    # the redistributed default: a fixed number of steps per Hertz contact time (45.594 us for this ball)
+    assert s.time_step == pytest.approx(45.594e-6 / DEFAULT_STEPS_PER_CONTACT["redistributed"], rel=1e-4)
     assert (s.viscosity.lambda_v, s.viscosity.mu_v) == (0.0, 0.0)
     c = s.contact
     assert (c.scheme, c.solver, c.tao_type, c.tol, c.max_it) == ("redistributed", "tao", "tron", 1e-10, 500)
     assert (c.candidate_factor, c.energy_tolerance) == (3.0, 1e-3)
     k = s.solver
-    assert (k.ksp_type, k.pc_type, k.rtol, k.atol, k.max_it) == ("cg", "jacobi", 1e-10, 1e-50, 10000)
-    assert k.petsc_options()["step_ksp_type"] == "cg"
+    assert (k.ksp_type, k.pc_type, k.rtol, k.atol, k.max_it) == ("preonly", "lu", 1e-10, 1e-50, 10000)
+    assert k.petsc_options()["step_ksp_type"] == "preonly"
     o = s.output
     assert (o.xdmf, o.every, o.history_every, o.fields, o.report) == (False, 50, None, (), False)
     assert (o.checkpoint_every, o.directory) == (None, "runs/tiny")
@@ -113,6 +115,11 @@ def test_time_step_from_cfl_or_dt():
     s = scene_from_dict({"time": {"cfl": 0.5}})
     assert s.time_step == pytest.approx(0.5 * 40e-6 / s.ball.wave_speed, rel=1e-15)
     assert scene_from_dict({"time": {"dt": 1e-9}}).time_step == 1e-9
+    thesis = scene_from_dict({"contact": {"scheme": "thesis"}})
+    assert thesis.time_step == pytest.approx(DEFAULT_CFL["thesis"] * 40e-6 / thesis.ball.wave_speed, rel=1e-15)
+    # no impact (a ball at rest under gravity): the CFL default
+    rest = scene_from_dict({"gravity": 9.81, "ball": {"speed": 0.0}})
+    assert rest.time_step == pytest.approx(DEFAULT_CFL["redistributed"] * 40e-6 / rest.ball.wave_speed, rel=1e-15)
 
 
 def test_checkpoint_every_steps_or_seconds():
@@ -324,7 +331,7 @@ def test_lame_form_gives_consistent_youngs(lam, mu):
     [
         ({"ball": {"drop_height": 0.1}}, ["ball.drop_height = 0.1", "gravity"]),
         ({"time": {"dt": 1e-9, "cfl": 0.5}}, ["time.dt = 1e-09", "time.cfl = 0.5", "not both"]),
-        ({"solver": {"ksp_type": "preonly"}}, ["solver.ksp_type = 'preonly'", "'cholesky'", "'jacobi'"]),
+        ({"solver": {"ksp_type": "preonly", "pc_type": "jacobi"}}, ["solver.ksp_type = 'preonly'", "'cholesky'", "'jacobi'"]),
         ({"output": {"fields": ["displacement", "von_mises"]}}, ["output.fields", "'von_mises'",
                                                                  "stress.enabled = true"]),
     ],
