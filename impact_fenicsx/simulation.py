@@ -44,6 +44,9 @@ HISTORY_COLUMNS = (
 )
 
 
+REDUNDANT_DIRECT_MAX_DOFS = 200_000  # see ImpactSimulation._make_ksp
+
+
 class InstabilityError(RuntimeError):
     """The run left its scheme's energy bound or failed its contact certificate; no summary is valid."""
 
@@ -266,7 +269,10 @@ class ImpactSimulation:
         """One KSP and one preconditioner set-up for the whole run (S is constant), options prefix `step_`.
 
         The scene's [solver] values are set first, so -step_ksp_type, -step_pc_type, ... on the command line
-        (or PETSC_OPTIONS) override them. Direct factorisations use MUMPS in parallel.
+        (or PETSC_OPTIONS) override them. A direct factorisation uses nested dissection; in parallel, a matrix
+        of up to REDUNDANT_DIRECT_MAX_DOFS dofs is factorised whole on every rank (PCREDUNDANT: each step
+        gathers the right-hand side, about 20 kB on the thesis mesh), which measured twice as fast as MUMPS
+        on 2 ranks here (12.3 s against 23.6 s for the thesis run); larger ones use MUMPS.
         """
         cfg = self.scene.solver
         ksp = PETSc.KSP().create(self.comm)
@@ -277,12 +283,23 @@ class ImpactSimulation:
             self._S_aij = S = S.convert("aij", PETSc.Mat())
         ksp.setOperators(S)
         ksp.setType(cfg.ksp_type)
-        ksp.getPC().setType(cfg.pc_type)
-        if cfg.pc_type in ("cholesky", "lu") and self.comm.size > 1:
-            ksp.getPC().setFactorSolverType("mumps")
+        pc = ksp.getPC()
+        direct = cfg.pc_type in ("cholesky", "lu")
+        opts = PETSc.Options()
+        if direct and self.comm.size > 1 and S.getSize()[0] <= REDUNDANT_DIRECT_MAX_DOFS \
+                and not opts.hasName("step_pc_type"):
+            pc.setType("redundant")
+            for key, value in (("step_redundant_pc_type", cfg.pc_type),
+                               ("step_redundant_pc_factor_mat_ordering_type", "nd")):
+                if not opts.hasName(key):
+                    opts.setValue(key, value)
+        else:
+            pc.setType(cfg.pc_type)
+            if direct and self.comm.size > 1:
+                pc.setFactorSolverType("mumps")
+            elif direct:
+                pc.setFactorOrdering("nd")  # nested dissection: the least fill here
         ksp.setTolerances(rtol=cfg.rtol, atol=cfg.atol, max_it=cfg.max_it)
-        if cfg.pc_type in ("lu", "cholesky") and self.comm.size == 1:
-            ksp.getPC().setFactorOrdering("nd")  # nested dissection: the least fill here
         ksp.setFromOptions()
         # the previous step is the initial guess (a direct solve ignores it)
         ksp.setInitialGuessNonzero(ksp.getType() != PETSc.KSP.Type.PREONLY)
