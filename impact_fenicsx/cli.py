@@ -276,6 +276,34 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def petsc_options(tokens: list[str]) -> None:
+    """Put PETSc options given on the command line (-step_ksp_type cg, -contact_tao_monitor, ...) into the
+    options database, where the step KSP (prefix step_), the contact TAO (contact_) and the stress solver
+    (stress_) read them. Anything else that is not an option of run.py is an error."""
+    from petsc4py import PETSc
+
+    opts = PETSc.Options()
+    i = 0
+    while i < len(tokens):
+        key = tokens[i]
+        if not key.startswith("-") or key.startswith("--") or len(key) < 2:
+            raise ValueError(f"unrecognized argument {key!r} (PETSc options look like -step_ksp_type cg)")
+        value = None
+        if i + 1 < len(tokens) and not (tokens[i + 1].startswith("-") and not _is_number(tokens[i + 1])):
+            value = tokens[i + 1]
+            i += 1
+        opts.setValue(key[1:], value if value is not None else "")
+        i += 1
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     comm = MPI.COMM_WORLD
@@ -283,7 +311,12 @@ def main(argv: list[str] | None = None) -> int:
         from .report import main as report_main
 
         return report_main(argv[1:])
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, rest = parser.parse_known_args(argv)
+    try:
+        petsc_options(rest)
+    except ValueError as exc:
+        parser.error(str(exc))
     setup_logging(args.quiet)
     try:
         if args.resume is not None:

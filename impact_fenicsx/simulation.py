@@ -278,14 +278,15 @@ class ImpactSimulation:
         ksp = PETSc.KSP().create(self.comm)
         ksp.setOptionsPrefix("step_")
         self._S_aij = None
-        if cfg.pc_type in ("gamg", "cholesky", "icc"):  # these need the point (AIJ) format
+        opts = PETSc.Options()
+        pc_name = opts.getString("step_pc_type", cfg.pc_type)  # the command line wins over the scene
+        if pc_name in ("gamg", "cholesky", "icc", "hypre", "ml"):  # these need the point (AIJ) format
             S.setOption(PETSc.Mat.Option.SYMMETRIC, True)
             self._S_aij = S = S.convert("aij", PETSc.Mat())
         ksp.setOperators(S)
         ksp.setType(cfg.ksp_type)
         pc = ksp.getPC()
         direct = cfg.pc_type in ("cholesky", "lu")
-        opts = PETSc.Options()
         if direct and self.comm.size > 1 and S.getSize()[0] <= REDUNDANT_DIRECT_MAX_DOFS \
                 and not opts.hasName("step_pc_type"):
             pc.setType("redundant")

@@ -180,3 +180,17 @@ def test_sigterm_then_resume_with_stresses_gives_the_uninterrupted_results(tmp_p
             assert np.array_equal(fa[f"Function/von_mises/{fr}"][()], fb[f"Function/von_mises/{fr}"][()])
     assert (killed / "stress.xdmf").read_text().count("<Time ") == (full / "stress.xdmf").read_text().count(
         "<Time ")
+
+
+@pytest.mark.subprocess
+def test_petsc_options_on_the_command_line(tmp_path):
+    """-step_* and -contact_* options reach the step KSP and the contact TAO; a stray word is an error."""
+    out = tmp_path / "run"
+    proc = run_python(["run.py", COARSE, "--out", str(out), "--quiet", "-step_ksp_type", "cg",
+                       "-step_pc_type", "gamg", "-step_ksp_rtol", "1e-11", "-contact_tao_type", "bnls"])
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["ksp"] == "cg/gamg" and s["contact_solver"] == "tao/bnls"
+    assert s["ksp_iterations"] > s["nsteps"]  # iterative, not a direct solve
+    proc = run_python(["run.py", COARSE, "--out", str(tmp_path / "x"), "stray"])
+    assert proc.returncode == 2 and "unrecognized argument 'stray'" in proc.stderr
