@@ -13,9 +13,8 @@ import sys
 import time
 from pathlib import Path
 
-from mpi4py import MPI
-
 import numpy as np
+from mpi4py import MPI
 
 from .output import FieldWriter, OutputError, atomic_write_text, prepare_run_dir, write_csv, write_json
 from .scene import SceneError, load_scene

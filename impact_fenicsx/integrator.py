@@ -35,7 +35,6 @@ from petsc4py import PETSc
 
 from . import operators as ops
 
-
 SCHEMES = ("thesis", "redistributed", "redistributed_newmark")
 
 class Scheme:

@@ -667,7 +667,7 @@ def recovery_rows(run: RunData) -> list[tuple[str, ...]]:
     pick = {times[-1]}  # Hertz's maximum compression (the last compared time)
     pick |= {min(times, key=lambda t: abs(t - 5e-6))}
     out = []
-    for t, method, tau, r, z, vm, vol, rate in run.recoveries:
+    for t, method, tau, _r, z, vm, vol, rate in run.recoveries:
         if t in pick:
             out.append((f"{t * US:.2f} us", method, _fmt(tau, "GPa", 1e-9), _fmt(z + run.radius, "mm", 1e3),
                         _fmt(vm, "GPa", 1e-9), _fmt(vol, "mm^3", 1e9), _fmt(rate, "J Pa")))

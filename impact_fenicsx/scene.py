@@ -55,7 +55,8 @@ DICT_SCENE_NAME = "scene"  # scene name of a scene built from a dict without `na
 DEFAULT_CFL = {"thesis": 0.25, "redistributed": 8.0, "redistributed_newmark": 8.0}
 DEFAULT_STEPS_PER_CONTACT = {"redistributed": 214, "redistributed_newmark": 107}
 OUTPUT_FIELDS = ("displacement", "velocity", "stress", "max_shear", "von_mises", "contact_pressure")
-STRESS_FIELDS = ("stress", "max_shear", "von_mises", "contact_pressure")  # output fields that need stress.enabled = true
+# output fields that need stress.enabled = true
+STRESS_FIELDS = ("stress", "max_shear", "von_mises", "contact_pressure")
 
 # Kinds of values.
 FLOAT, INT, BOOL, STR, STR_LIST, STEPS_OR_SECONDS = "float", "int", "bool", "str", "list of str", "steps|time"

@@ -7,8 +7,8 @@ import shutil
 
 import numpy as np
 import pytest
-
 from conftest import run_python
+
 from impact_fenicsx import hertz, report
 
 PNGS = [name for name, _ in report.FIGURES.values()]
@@ -65,10 +65,10 @@ def test_report_subcommand_refuses_a_folder_without_a_run(tmp_path):
 
 
 def test_report_without_stresses(tmp_path):
+    from conftest import REPO
+
     from impact_fenicsx.cli import run_scene
     from impact_fenicsx.scene import load_scene
-
-    from conftest import REPO
 
     run_scene(load_scene(REPO / "scenes" / "coarse.toml"), tmp_path, force=True, quiet=True)
     md = report.build(tmp_path).read_text()

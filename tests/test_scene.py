@@ -331,7 +331,8 @@ def test_lame_form_gives_consistent_youngs(lam, mu):
     [
         ({"ball": {"drop_height": 0.1}}, ["ball.drop_height = 0.1", "gravity"]),
         ({"time": {"dt": 1e-9, "cfl": 0.5}}, ["time.dt = 1e-09", "time.cfl = 0.5", "not both"]),
-        ({"solver": {"ksp_type": "preonly", "pc_type": "jacobi"}}, ["solver.ksp_type = 'preonly'", "'cholesky'", "'jacobi'"]),
+        ({"solver": {"ksp_type": "preonly", "pc_type": "jacobi"}},
+         ["solver.ksp_type = 'preonly'", "'cholesky'", "'jacobi'"]),
         ({"output": {"fields": ["displacement", "von_mises"]}}, ["output.fields", "'von_mises'",
                                                                  "stress.enabled = true"]),
     ],

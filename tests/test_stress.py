@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import REPO, run_python
+
 from impact_fenicsx import perzyna, stress
 
 LMBDA, MU = 121e9, 80.8e9
