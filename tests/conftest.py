@@ -27,6 +27,14 @@ def _collect_and_sync():
         pass
 
 
+@pytest.fixture
+def shared_tmp_path(tmp_path):
+    """tmp_path of rank 0 on every rank (pytest gives each rank its own), for collective file work."""
+    from mpi4py import MPI
+
+    return type(tmp_path)(MPI.COMM_WORLD.bcast(str(tmp_path), root=0))
+
+
 def run_python(args: list[str], ranks: int = 1, timeout: float = 600, cwd: Path = REPO,
                env: dict | None = None) -> subprocess.CompletedProcess:
     """Run `python3 ARGS` (under `mpirun -n RANKS` when ranks > 1) and return the finished process."""

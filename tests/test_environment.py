@@ -38,7 +38,8 @@ def test_gmsh_meshes_a_disk():
         index = {t: i for i, t in enumerate(tags)}
         tri = np.array([index[t] for t in nodes[0]]).reshape(-1, 3)
         p = xyz[tri]
-        area = 0.5 * np.abs(np.cross(p[:, 1, :2] - p[:, 0, :2], p[:, 2, :2] - p[:, 0, :2])).sum()
+        e1, e2 = p[:, 1, :2] - p[:, 0, :2], p[:, 2, :2] - p[:, 0, :2]
+        area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()
     finally:
         gmsh.finalize()
     assert ntri > 100
