@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import logging
 import re
+import resource
 import signal
 import sys
 import time
@@ -214,6 +215,8 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
                                        ("mesh", "assembly", "contact_setup", "time_loop", "output")}
         summary["lcp_wall_time"] = sim.timers["lcp"]
         summary["wall_time"] = time.perf_counter() - t_start
+        # peak resident memory of the process, per rank (MB; the high-water mark since the process started)
+        summary["peak_memory_mb"] = comm.allgather(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
         summary["resumed"] = resume
         summary["scene"] = scene.to_dict()
         if comm.rank == 0:

@@ -16,7 +16,7 @@ COARSE = str(REPO / "scenes" / "coarse.toml")
 # the thesis scheme at a small step: about 17 000 steps, several seconds, so that a signal lands mid-run
 LONG = ["--set", "contact.scheme=thesis", "--set", "time.cfl=0.1", "--set", "output.xdmf=true",
         "--set", "output.every=500", "--set", "output.checkpoint_every=1000"]
-IGNORED = {"wall_time", "lcp_wall_time", "phase_wall_times", "mesh_generated", "resumed"}
+IGNORED = {"wall_time", "lcp_wall_time", "phase_wall_times", "mesh_generated", "resumed", "peak_memory_mb"}
 
 
 def _numbers_equal(a: dict, b: dict, rel: float = 1e-12) -> list[str]:
