@@ -35,11 +35,17 @@ def _measure(V):
     return volume_measure(V.mesh, quadrature_degree(V.element.basix_element.degree))
 
 
+def _c(V, value: float) -> fem.Constant:
+    """A coefficient as a fem.Constant, not a literal: the compiled form is then reused for any value (a new
+    time step or material would otherwise cost a new JIT compilation, about 0.3 s a form)."""
+    return fem.Constant(V.mesh, PETSc.ScalarType(value))
+
+
 def mass_form(V, density: float) -> fem.Form:
     """Consistent mass M_ij = 2 pi int rho phi_i . phi_j r dr dz (thesis eq. 3.1)."""
     u, w = ufl.TrialFunction(V), ufl.TestFunction(V)
     r = radial_coordinate(V.mesh)
-    return fem.form(TWO_PI * density * ufl.dot(u, w) * r * _measure(V))
+    return fem.form(TWO_PI * _c(V, density) * ufl.dot(u, w) * r * _measure(V))
 
 
 def elastic_form(V, lmbda: float, mu: float) -> fem.Form:
@@ -47,7 +53,8 @@ def elastic_form(V, lmbda: float, mu: float) -> fem.Form:
     parameters lambda_v, mu_v in place of the Lame parameters, the Kelvin-Voigt damping D (eq. 1.25)."""
     u, w = ufl.TrialFunction(V), ufl.TestFunction(V)
     r = radial_coordinate(V.mesh)
-    return fem.form(TWO_PI * ufl.inner(stress(strain(u, r), lmbda, mu), strain(w, r)) * r * _measure(V))
+    sigma = stress(strain(u, r), _c(V, lmbda), _c(V, mu))
+    return fem.form(TWO_PI * ufl.inner(sigma, strain(w, r)) * r * _measure(V))
 
 
 def combined_form(V, density: float, mass_factor: float, lmbda: float, mu: float) -> fem.Form:
@@ -59,9 +66,9 @@ def combined_form(V, density: float, mass_factor: float, lmbda: float, mu: float
     """
     u, w = ufl.TrialFunction(V), ufl.TestFunction(V)
     r = radial_coordinate(V.mesh)
-    integrand = ufl.inner(stress(strain(u, r), lmbda, mu), strain(w, r))
+    integrand = ufl.inner(stress(strain(u, r), _c(V, lmbda), _c(V, mu)), strain(w, r))
     if mass_factor != 0.0:
-        integrand = integrand + mass_factor * density * ufl.dot(u, w)
+        integrand = integrand + _c(V, mass_factor * density) * ufl.dot(u, w)
     return fem.form(TWO_PI * integrand * r * _measure(V))
 
 
