@@ -115,6 +115,19 @@ class RunPlan:
     warnings: list[str] = field(default_factory=list)
 
 
+MAX_CELLS = 4e6  # triangles; far beyond what a 2-core machine steps in reasonable time (10 um: 50 000)
+MAX_CANDIDATES = 2000  # contact candidates: the precomputed responses hold n_c x n_dofs numbers
+
+
+def estimated_cells(radius: float, size_contact: float, size_far: float, refine: float) -> float:
+    """Triangles of the graded half disk (area / (sqrt(3)/4 h^2)) before it is meshed: the quarter disk of
+    the refined zone at size_contact, the rest of the half disk at size_far (an overestimate by the grading
+    zone, which is counted at neither)."""
+    tri = np.sqrt(3.0) / 4.0
+    near = np.pi * min(refine, radius) ** 2 / 4.0
+    return near / (tri * size_contact**2) + max(np.pi * radius**2 / 2.0 - near, 0.0) / (tri * size_far**2)
+
+
 def plan_run(scene) -> RunPlan:
     """Derive the run's reference quantities (Hertz: Johnson, Contact Mechanics, ch. 11)."""
     b = scene.ball
@@ -151,6 +164,13 @@ def plan_run(scene) -> RunPlan:
     refine = scene.mesh.refine_radius
     if refine is None:
         refine = min(max(2.0 * a_ref, 8.0 * scene.mesh.size_contact), b.radius / 2)
+    cells = estimated_cells(b.radius, scene.mesh.size_contact, scene.mesh.size_far, refine)
+    if cells > MAX_CELLS:
+        raise ValueError(
+            f"mesh.size_contact = {scene.mesh.size_contact:g} m, mesh.size_far = {scene.mesh.size_far:g} m and "
+            f"refine radius {refine:.3g} m would make about {cells:.2e} triangles on the ball of radius "
+            f"{b.radius:g} m (limit {MAX_CELLS:.0e}): raise mesh.size_contact or mesh.size_far, or give a smaller "
+            "mesh.refine_radius")
     cfl_step = scene.mesh.size_contact / b.wave_speed
     dt = scene.time_step
     if hertz is not None:
@@ -203,6 +223,11 @@ class ImpactSimulation:
         V = self.V = ops.vector_space(self.msh, sc.mesh.degree)
         self.bcs = [ops.axis_condition(V, self.facet_tags)]
         self.cand = CandidateSet(V, self.facet_tags, b.radius)
+        if self.cand.n > MAX_CANDIDATES:
+            raise ContactError(
+                f"{self.cand.n} contact candidates (contact.candidate_factor = {sc.contact.candidate_factor} "
+                f"Hertz radii on mesh.size_contact = {sc.mesh.size_contact:g} m) is more than {MAX_CANDIDATES}: "
+                "each needs a solve and a stored response; lower contact.candidate_factor")
         K = ops.assemble_matrix(ops.elastic_form(V, b.lame_lambda, b.lame_mu), self.bcs)
         D = None
         vis = sc.viscosity

@@ -143,3 +143,11 @@ def test_consistent_operator_runs_and_its_ledger_closes(solver):
     assert np.abs(hist[:, 9]).max() < s["nsteps"] * 1e-13
     assert s["contact_time"] == pytest.approx(s["hertz"]["contact_time"], rel=0.05)
     assert s["max_contact_force"] == pytest.approx(s["hertz"]["max_contact_force"], rel=0.08)
+
+
+def test_a_mesh_too_fine_for_the_machine_is_refused_before_meshing():
+    from impact_fenicsx.simulation import plan_run
+
+    scene = load_scene(COARSE, ["mesh.size_contact=1e-6", "mesh.size_far=2e-6"])
+    with pytest.raises(ValueError, match=r"mesh.size_contact = 1e-06 m.*triangles.*limit"):
+        plan_run(scene)
