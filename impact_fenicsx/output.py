@@ -11,10 +11,17 @@ import io
 import json
 import math
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
+
+# What a run writes into its folder, so that --force can remove an earlier run's files without touching
+# anything else a user keeps there.
+RUN_FILES = ("summary.json", "history.csv", "history.partial.csv", "error.txt", "interrupted.txt", "scene.toml",
+             "fields*.xdmf", "fields*.h5", "stress*", "report.md", "report.html", "fig_*.png", "checkpoint",
+             "checkpoint.tmp", "checkpoint.old", ".*.tmp*")
 
 
 class OutputError(RuntimeError):
@@ -30,6 +37,10 @@ def prepare_run_dir(path: Path, force: bool, comm: MPI.Comm) -> Path:
                 error = (f"run folder {path} already holds a run; choose another --out, or pass --force to "
                          "overwrite it")
             else:
+                if path.exists():  # --force: remove what an earlier run wrote (and only that)
+                    for pattern in RUN_FILES:
+                        for old in path.glob(pattern):
+                            shutil.rmtree(old) if old.is_dir() else old.unlink()
                 path.mkdir(parents=True, exist_ok=True)
                 probe = path / ".write-test"
                 probe.write_text("")
@@ -96,7 +107,9 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 class FieldWriter:
     """XDMF time series of the displacement and velocity (and what else was asked), for ParaView.
 
-    Collective. Close it (or use it as a context manager) so the HDF5 file is complete.
+    XDMF stores fields at the mesh's (P1) nodes: P2 fields are interpolated to them for output (the mid-edge
+    values are not written). Collective. Close it (or use it as a context manager) so the HDF5 file is
+    complete.
     """
 
     def __init__(self, path: Path, msh, V, names=("displacement", "velocity"), append: bool = False):
@@ -110,9 +123,12 @@ class FieldWriter:
         if not append:
             self.file.write_mesh(msh)
         self.functions = {}
+        self.outputs = {}
+        degree = V.element.basix_element.degree
+        W = V if degree == msh.geometry.cmap.degree else fem.functionspace(msh, ("Lagrange", 1, (2,)))
         for name in names:
-            fn = fem.Function(V, name=name)
-            self.functions[name] = fn
+            self.functions[name] = fem.Function(V, name=name)
+            self.outputs[name] = self.functions[name] if W is V else fem.Function(W, name=name)
 
     def write(self, t: float, **vectors) -> None:
         """Write the named PETSc vectors (owned values) at time t (s)."""
@@ -121,7 +137,10 @@ class FieldWriter:
             n = vec.getLocalSize()
             fn.x.array[:n] = vec.array_r
             fn.x.scatter_forward()
-            self.file.write_function(fn, t)
+            out = self.outputs[name]
+            if out is not fn:
+                out.interpolate(fn)
+            self.file.write_function(out, t)
 
     def close(self) -> None:
         if self.file is not None:

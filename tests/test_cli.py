@@ -107,7 +107,10 @@ def test_existing_run_folder_is_not_overwritten(tmp_path):
     proc = run_python(args)
     assert proc.returncode == 3 and "--force" in proc.stderr and str(out) in proc.stderr
     assert (out / "summary.json").read_text() == before
+    (out / "error.txt").write_text("an earlier failure\n")  # as a failed run leaves it
+    (out / "my-notes.txt").write_text("keep me\n")  # not ours: --force must not remove it
     assert run_python([*args, "--force"]).returncode == 0
+    assert not (out / "error.txt").exists() and (out / "my-notes.txt").exists()
     assert not [p for p in os.listdir(out) if p.startswith(".")]  # no temporary files left behind
 
 
