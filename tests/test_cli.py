@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 from conftest import REPO, run_python
 
@@ -197,3 +198,20 @@ def test_petsc_options_on_the_command_line(tmp_path):
     assert s["ksp_iterations"] > s["nsteps"]  # iterative, not a direct solve
     proc = run_python(["run.py", COARSE, "--out", str(tmp_path / "x"), "stray"])
     assert proc.returncode == 2 and "unrecognized argument 'stray'" in proc.stderr
+
+
+@pytest.mark.subprocess
+def test_p2_run_writes_its_fields_to_xdmf(tmp_path):
+    """XDMF holds fields at the P1 mesh nodes: a P2 run (thesis scheme) interpolates them for output."""
+    import h5py
+
+    out = tmp_path / "p2"
+    proc = run_python(["run.py", COARSE, "--out", str(out), "--quiet", "--set", "mesh.degree=2",
+                       "--set", "contact.scheme=thesis", "--set", "time.cfl=4", "--set", "output.xdmf=true",
+                       "--set", "output.every=100"])
+    assert proc.returncode == 0, proc.stderr
+    with h5py.File(out / "fields.h5", "r") as f:
+        frames = list(f["Function/displacement"])
+        assert len(frames) >= 3
+        last = f[f"Function/displacement/{sorted(frames, key=lambda s: float(s.replace('_', '.')))[-1]}"][()]
+        assert np.isfinite(last).all() and np.abs(last).max() > 0
