@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import re
 import resource
 import signal
 import sys
@@ -17,7 +16,15 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from .output import FieldWriter, OutputError, atomic_write_text, prepare_run_dir, write_csv, write_json
+from .output import (
+    FieldWriter,
+    OutputError,
+    atomic_write_text,
+    has_frames_after,
+    prepare_run_dir,
+    write_csv,
+    write_json,
+)
 from .scene import SceneError, load_scene
 from .simulation import CheckpointError
 
@@ -114,15 +121,6 @@ class StopControl:
             signal.signal(sig, handler)
 
 
-def _has_frames_after(path: Path, t: float, comm: MPI.Comm) -> bool:
-    """Whether the XDMF time series at `path` holds a frame later than t (s). Collective."""
-    late = False
-    if comm.rank == 0 and path.exists():
-        times = [float(v) for v in re.findall(r'<Time Value="([^"]+)"', path.read_text())]
-        late = any(v > t * (1 + 1e-12) for v in times)
-    return comm.bcast(late, root=0)
-
-
 def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = False,
               quiet: bool = False, resume: bool = False) -> dict:
     """Run one scene into the folder `out` and return its summary. Collective.
@@ -156,7 +154,7 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
         if scene.output.xdmf:
             t0 = time.perf_counter()
             path = out / "fields.xdmf"
-            if resume and _has_frames_after(path, sim.state.t, comm):
+            if resume and has_frames_after(path, sim.state.t, comm):
                 # the run died after its last checkpoint: continue in a new file rather than clash with
                 # the frames written past it
                 path = out / f"fields.resumed-{sim.state.k}.xdmf"

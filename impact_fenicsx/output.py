@@ -11,6 +11,7 @@ import io
 import json
 import math
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -102,6 +103,16 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
     header, body = rows[0], rows[1:]
     data = np.array(body, dtype=float).reshape(len(body), len(header))
     return {name: data[:, i] for i, name in enumerate(header)}
+
+
+def has_frames_after(path: Path, t: float, comm: MPI.Comm) -> bool:
+    """Whether the XDMF time series at `path` holds a frame later than t (s): after a crash past the last
+    checkpoint a resumed run must not append frames of the same times. Collective."""
+    late = False
+    if comm.rank == 0 and path.exists():
+        times = [float(v) for v in re.findall(r'<Time Value="([^"]+)"', path.read_text())]
+        late = any(v > t * (1 + 1e-12) for v in times)
+    return comm.bcast(late, root=0)
 
 
 class FieldWriter:

@@ -33,6 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import perzyna
+from .output import has_frames_after
 
 log = logging.getLogger(__name__)
 
@@ -514,6 +515,13 @@ class StressMonitor:
         self.wall_time += shared["wall_time"]
         if self.writer is not None:
             self.writer.opened = bool(shared["xdmf_opened"])  # then append to the frames already written
+            if self.writer.opened and has_frames_after(self.writer.path, self.sim.state.t, self.comm):
+                # the run died after its last checkpoint: continue in a new file, not clash with the frames
+                # written past it
+                self.writer.path = self.out / f"stress.resumed-{self.sim.state.k}.xdmf"
+                self.writer.opened = False
+                self.sim.warnings.append(f"stress.xdmf has frames after the checkpoint; the stress fields "
+                                         f"continue in {self.writer.path.name}")
 
     # -- gathering for the report (rank 0) ---------------------------------------------------------------
     def _gather(self, arr: npt.NDArray[np.float64]) -> npt.NDArray[np.float64] | None:
