@@ -27,6 +27,13 @@ def _collect_and_sync():
         pass
 
 
+def clean_env() -> dict[str, str]:
+    """The environment for a child `mpirun`: os.environ without PMIx variables. This process's MPI (imported
+    with dolfinx) started as a singleton and set PMIX_* in the C environment, which children inherit unless
+    given an explicit environment; a nested mpirun that sees them can hang."""
+    return {k: v for k, v in os.environ.items() if not k.startswith("PMIX_")}
+
+
 @pytest.fixture
 def shared_tmp_path(tmp_path):
     """tmp_path of rank 0 on every rank (pytest gives each rank its own), for collective file work."""
@@ -41,6 +48,6 @@ def run_python(args: list[str], ranks: int = 1, timeout: float = 600, cwd: Path 
     cmd = [sys.executable, *args]
     if ranks > 1:
         cmd = ["mpirun", "-n", str(ranks), *cmd]
-    full_env = dict(os.environ)
+    full_env = clean_env()
     full_env.update(env or {})
     return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=timeout, env=full_env)

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import REPO, run_python
+from conftest import REPO, clean_env, run_python
 
 COARSE = str(REPO / "scenes" / "coarse.toml")
 # the thesis scheme at a small step: about 17 000 steps, several seconds, so that a signal lands mid-run
@@ -40,7 +40,8 @@ def _start(args: list[str], ranks: int) -> subprocess.Popen:
     cmd = [sys.executable, "run.py", *args]
     if ranks > 1:
         cmd = ["mpirun", "-n", str(ranks), *cmd]
-    return subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=clean_env())
 
 
 def _kill_mid_run(proc: subprocess.Popen, folder, delay: float = 0.0) -> tuple[str, str]:
