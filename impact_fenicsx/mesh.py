@@ -136,6 +136,51 @@ def ensure_mesh_file(p: MeshParameters, comm: MPI.Comm, directory: Path = MESH_D
     return path, generated
 
 
+def deterministic_partitioner():
+    """A cell partitioner that gives the same partition on every run (SCOTCH's did not, here).
+
+    All cells start on rank 0 (model_to_mesh); they are numbered breadth first through the dual graph from
+    cell 0 and cut into `nparts` contiguous, equal chunks: connected, compact parts for the few ranks this
+    application uses, and identical from run to run, so that a resumed run adds in the same order as the
+    uninterrupted one (checkpoints are compared to 1e-12). Falls back to the default partitioner when the
+    cells are not all on one rank.
+    """
+    from dolfinx import graph
+    from dolfinx import mesh as dmesh
+
+    default = graph.partitioner()
+
+    def partition(comm, nparts, g, ghosting):
+        counts = comm.allgather(g.num_nodes)
+        if sum(c > 0 for c in counts) > 1:
+            return default(comm, nparts, g, ghosting)
+        n = g.num_nodes
+        dest = np.zeros(n, dtype=np.int32)
+        if n:
+            offsets, links = g.offsets, g.array
+            seen = np.zeros(n, dtype=bool)
+            order = np.empty(n, dtype=np.int64)
+            head = tail = 0
+            for start in range(n):  # every component
+                if seen[start]:
+                    continue
+                seen[start] = True
+                order[tail] = start
+                tail += 1
+                while head < tail:
+                    c = order[head]
+                    head += 1
+                    nbrs = links[offsets[c]:offsets[c + 1]]
+                    new = nbrs[~seen[nbrs]]
+                    seen[new] = True
+                    order[tail:tail + len(new)] = new
+                    tail += len(new)
+            dest[order] = (np.arange(n) * nparts // n).astype(np.int32)
+        return graph.adjacencylist(dest.reshape(-1, 1))
+
+    return dmesh.create_cell_partitioner(partition)
+
+
 def load_mesh(p: MeshParameters, comm: MPI.Comm = MPI.COMM_WORLD, directory: Path = MESH_DIR):
     """Build (or reuse) the mesh of `p` and distribute it. Collective on comm.
 
@@ -150,7 +195,8 @@ def load_mesh(p: MeshParameters, comm: MPI.Comm = MPI.COMM_WORLD, directory: Pat
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.open(str(path))
     try:
-        msh, cell_tags, facet_tags = gmshio.model_to_mesh(gmsh.model, comm, 0, gdim=2)
+        msh, cell_tags, facet_tags = gmshio.model_to_mesh(gmsh.model, comm, 0, gdim=2,
+                                                          partitioner=deterministic_partitioner())
     finally:
         if comm.rank == 0:
             gmsh.finalize()
