@@ -152,6 +152,13 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path: Path) -> None:
+    """Lay out, write the PNG (110 dpi) and free the figure."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def fig_energy(run: RunData, path: Path) -> None:
     plt = _plt()
     h = run.history
@@ -167,9 +174,7 @@ def fig_energy(run: RunData, path: Path) -> None:
     ax.set_title("Energies (thesis Fig. 4.1)")
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def fig_force(run: RunData, path: Path) -> None:
@@ -185,9 +190,7 @@ def fig_force(run: RunData, path: Path) -> None:
     ax.set_title("Contact force")
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def _pressure_index(run: RunData, t: float) -> int:
@@ -224,9 +227,7 @@ def fig_pressure(run: RunData, path: Path) -> None:
     ax.set_title("Pressure: simulation (nodal lambda/w, o) and Hertz at the simulated a, F (--)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def fig_pressure_rt(run: RunData, path: Path) -> None:
@@ -246,9 +247,7 @@ def fig_pressure_rt(run: RunData, path: Path) -> None:
     ax.set_xlabel("time after impact (us)")
     ax.set_ylabel("r (mm)")
     ax.set_title("Simulated contact pressure over r and t (Fig. 4.4)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def fig_max_shear(run: RunData, path: Path) -> None:
@@ -280,9 +279,7 @@ def fig_max_shear(run: RunData, path: Path) -> None:
     ax2.set_ylabel("volume above yield (mm^3)")
     ax2.grid(alpha=0.3)
     ax2.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def _sample_values(run: RunData, sigma):
@@ -367,9 +364,7 @@ def fig_perzyna(run: RunData, path: Path) -> None:
     ax.set_title("Perzyna estimate of the plastic energy rate (Fig. 4.8)")
     lines = ax.get_lines() + ax2.get_lines()
     ax.legend(lines, [ln.get_label() for ln in lines], fontsize=8, loc="lower left")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def _wave_panels(run: RunData):

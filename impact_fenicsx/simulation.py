@@ -59,7 +59,6 @@ class StepReport:
     time: float
     contact_force: float  # N, total
     contact_nodes: int
-    in_contact: bool
     separated: bool
 
 
@@ -501,7 +500,7 @@ class ImpactSimulation:
                         f"(t = {t:.4e} s, dt = {h:.3e} s = {h / plan.cfl_step:.3g} h/c_L), beyond "
                         f"contact.energy_tolerance = {tol_e:g}. Likely cure: a smaller time.dt, or "
                         "contact.scheme = 'redistributed'")
-            yield StepReport(k, t, force, int(active.size), bool(active.size), separated)
+            yield StepReport(k, t, force, int(active.size), separated)
         self.timers["time_loop"] += time.perf_counter() - t_loop
 
     def _du(self, s) -> np.ndarray:
@@ -514,9 +513,6 @@ class ImpactSimulation:
         return self.state.history if self.state is not None else []
 
     # ------------------------------------------------------------------------------------------ checkpoints
-    def _checkpoint_vectors(self) -> dict[str, PETSc.Vec]:
-        return self.scheme.state_vectors()
-
     def save_checkpoint(self, folder: Path, extra: dict | None = None) -> None:
         """Write the state atomically to folder/checkpoint (one npz per rank and meta.json). Collective.
 
@@ -532,7 +528,7 @@ class ImpactSimulation:
             tmp.mkdir(parents=True)
         comm.Barrier()
         # values by node, with the node coordinates: the mesh partition may differ between runs
-        arrays = {name: vec.array_r.reshape(-1, 2).copy() for name, vec in self._checkpoint_vectors().items()}
+        arrays = {name: vec.array_r.reshape(-1, 2).copy() for name, vec in self.scheme.state_vectors().items()}
         arrays["_coordinates"] = self._owned_node_coordinates()
         np.savez(tmp / f"rank{comm.rank}.npz", **arrays)
         comm.Barrier()
@@ -585,7 +581,7 @@ class ImpactSimulation:
         if not np.array_equal(keys[order][pos], mine):
             raise CheckpointError(f"cannot resume from {path}: its nodes are not those of this mesh")
         rows = order[pos]
-        for name, vec in self._checkpoint_vectors().items():
+        for name, vec in self.scheme.state_vectors().items():
             vec.array[:] = np.concatenate([p[name] for p in parts])[rows].ravel()
         st = meta["state"]
         st["lam"] = np.array(st["lam"])
