@@ -73,14 +73,14 @@ def make_step_ksp(S: PETSc.Mat, cfg, comm, scope: OptionsScope, prefix: str = "s
     ksp.setOperators(S)
     ksp.setType(cfg.ksp_type)
     pc = ksp.getPC()
-    direct = cfg.pc_type in ("cholesky", "lu")
+    direct = pc_name in ("cholesky", "lu")
     if direct and comm.size > 1 and S.getSize()[0] <= REDUNDANT_DIRECT_MAX_DOFS \
             and not opts.hasName(f"{prefix}pc_type"):
         pc.setType("redundant")
-        scope.set_default(f"{prefix}redundant_pc_type", cfg.pc_type)
+        scope.set_default(f"{prefix}redundant_pc_type", pc_name)
         scope.set_default(f"{prefix}redundant_pc_factor_mat_ordering_type", "nd")
     else:
-        pc.setType(cfg.pc_type)
+        pc.setType(pc_name)
         if direct and comm.size > 1:
             pc.setFactorSolverType("mumps")
         elif direct:

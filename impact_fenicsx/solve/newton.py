@@ -202,10 +202,10 @@ class NewtonStep:
         self.pair = pair
         self.comm = comm
         self.timers = timers
-        self.parts = [BodyNewton(b, timers) for b in bodies]
         self.two = pair.surface.deformable
-        if self.two != (len(bodies) == 2):
+        if self.two != (len(bodies) == 2):  # checked before any PETSc object is made (nothing to destroy)
             raise ValueError("the Newton step needs the floor body exactly when the floor is deformable")
+        self.parts = [BodyNewton(b, timers) for b in bodies]
         ball = self.parts[0]
         self.scheme = ball.scheme
         self.c = ball.scheme.c

@@ -426,7 +426,9 @@ def run_sweep(cases: Sequence[Case], varies: Sequence[Vary], out: Path, comm: MP
     """
     out = Path(out)
     K = int(ranks_per_case)
-    if K < 1 or comm.size % K:
+    if K < 1:
+        raise SweepError([f"--ranks-per-case {K}: must be >= 1 (the MPI ranks of each case)"])
+    if comm.size % K:
         raise SweepError([f"--ranks-per-case {K} does not divide the {comm.size} rank(s) of the job: run "
                           f"mpirun -n N with N a multiple of {K}"])
     title = cases[0].scene.name if cases else ""

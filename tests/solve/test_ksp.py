@@ -212,3 +212,22 @@ def test_the_command_line_wins_over_the_scene(step_matrix, options):
         if aij is not None:
             aij.destroy()
         scope.clear()
+
+
+def test_a_direct_solver_from_the_command_line_is_set_up_as_one(step_matrix, options):
+    """-kspt_ksp_type preonly -kspt_pc_type lu against a scene's CG/Jacobi: a factorisation, with MUMPS on
+    2 ranks (PETSc's own LU is serial only), solving to round-off (1e-12; the scene's choice would not)."""
+    options(f"{PREFIX}ksp_type", "preonly")
+    options(f"{PREFIX}pc_type", "lu")
+    scope = OptionsScope()
+    ksp, aij = make_step_ksp(step_matrix, _cfg("cg", "jacobi", rtol=1e-3), COMM, scope, PREFIX)
+    try:
+        pc = ksp.getPC()
+        assert (ksp.getType(), pc.getType()) == ("preonly", "lu") and aij is None
+        if COMM.size > 1:
+            assert pc.getFactorSolverType() == "mumps"
+        assert _solve(ksp, step_matrix) <= 1e-12
+        check_ksp(ksp, "the command line's direct solve")
+    finally:
+        ksp.destroy()
+        scope.clear()

@@ -212,6 +212,18 @@ def test_bad_values_are_reported_before_any_work(tmp_path, vary, fragments):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("k", [0, -2])
+def test_ranks_per_case_below_one_is_refused_before_any_work(tmp_path, k):
+    from impact_fenicsx.sweep.cases import SweepError
+    from impact_fenicsx.sweep.engine import run_sweep
+
+    varies = [parse_vary("ball.speed=1,2")]
+    cases = build_cases(REPO / "scenes" / "coarse.toml", varies)
+    with pytest.raises(SweepError, match=f"--ranks-per-case {k}: must be >= 1"):
+        run_sweep(cases, varies, tmp_path / "never", ranks_per_case=k)
+    assert not (tmp_path / "never").exists()
+
+
 @pytest.mark.subprocess
 @pytest.mark.mpi
 def test_board_hands_out_every_case_once_and_its_mutex_excludes(tmp_path):
