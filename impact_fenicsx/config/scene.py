@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..physics.materials import lame_from_young, young_from_lame
 from .schema import (
     BOOL,
     FLOAT,
@@ -377,11 +378,10 @@ class Scene:
 def _complete_material(form: str, v: dict[str, float]) -> dict[str, float]:
     """E, nu, lambda and mu from whichever pair was given."""
     if form == "youngs":
-        e, nu = v["youngs_modulus"], v["poisson_ratio"]
-        return {"lame_lambda": e * nu / ((1.0 + nu) * (1.0 - 2.0 * nu)), "lame_mu": e / (2.0 * (1.0 + nu))}
-    lam, mu = v["lame_lambda"], v["lame_mu"]
-    return {"youngs_modulus": mu * (3.0 * lam + 2.0 * mu) / (lam + mu),
-            "poisson_ratio": lam / (2.0 * (lam + mu))}
+        lam, mu = lame_from_young(v["youngs_modulus"], v["poisson_ratio"])
+        return {"lame_lambda": lam, "lame_mu": mu}
+    e, nu = young_from_lame(v["lame_lambda"], v["lame_mu"])
+    return {"youngs_modulus": e, "poisson_ratio": nu}
 
 
 GROUPS = (

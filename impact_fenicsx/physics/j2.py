@@ -68,6 +68,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from .materials import lame_from_young, young_from_lame
+
 SQRT2 = math.sqrt(2.0)
 SQRT_2_3 = math.sqrt(2.0 / 3.0)
 #: The identity tensor as a Mandel 4-vector.
@@ -105,9 +107,8 @@ class J2Material:
     def from_youngs(cls, youngs_modulus: float, poisson_ratio: float, yield_strength: float,
                     hardening_modulus: float = 0.0, perzyna_viscosity: float = 0.0) -> J2Material:
         """The material from Young's modulus E (Pa) and Poisson's ratio nu instead of the Lame constants."""
-        e, nu = youngs_modulus, poisson_ratio
-        return cls(e * nu / ((1.0 + nu) * (1.0 - 2.0 * nu)), e / (2.0 * (1.0 + nu)), yield_strength,
-                   hardening_modulus, perzyna_viscosity)
+        return cls(*lame_from_young(youngs_modulus, poisson_ratio), yield_strength, hardening_modulus,
+                   perzyna_viscosity)
 
     @property
     def bulk_modulus(self) -> float:
@@ -116,14 +117,12 @@ class J2Material:
 
     @property
     def youngs_modulus(self) -> float:
-        """E = mu (3 lambda + 2 mu) / (lambda + mu), Pa."""
-        lam, mu = self.lame_lambda, self.lame_mu
-        return mu * (3.0 * lam + 2.0 * mu) / (lam + mu)
+        """E, Pa."""
+        return young_from_lame(self.lame_lambda, self.lame_mu)[0]
 
     @property
     def poisson_ratio(self) -> float:
-        """nu = lambda / (2 (lambda + mu))."""
-        return self.lame_lambda / (2.0 * (self.lame_lambda + self.lame_mu))
+        return young_from_lame(self.lame_lambda, self.lame_mu)[1]
 
 
 @dataclass

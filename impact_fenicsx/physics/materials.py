@@ -21,9 +21,16 @@ import numpy.typing as npt
 
 
 def lame_from_young(youngs_modulus: float, poisson_ratio: float) -> tuple[float, float]:
-    """(lambda, mu) in Pa from E (Pa) and nu."""
+    """(lambda, mu) in Pa from E (Pa) and nu: lambda = E nu / ((1 + nu)(1 - 2 nu)), mu = E / (2 (1 + nu))."""
     e, nu = youngs_modulus, poisson_ratio
     return e * nu / ((1.0 + nu) * (1.0 - 2.0 * nu)), e / (2.0 * (1.0 + nu))
+
+
+def young_from_lame(lame_lambda: float, lame_mu: float) -> tuple[float, float]:
+    """(E in Pa, nu) from Lame's constants: E = mu (3 lambda + 2 mu) / (lambda + mu), nu = lambda / (2 (lambda
+    + mu))."""
+    lam, mu = lame_lambda, lame_mu
+    return mu * (3.0 * lam + 2.0 * mu) / (lam + mu), lam / (2.0 * (lam + mu))
 
 
 def elastic_tangent(lmbda: float, mu: float) -> npt.NDArray[np.float64]:
@@ -49,12 +56,11 @@ class ElasticMaterial:
 
     @property
     def youngs_modulus(self) -> float:
-        lam, mu = self.lame_lambda, self.lame_mu
-        return mu * (3.0 * lam + 2.0 * mu) / (lam + mu)
+        return young_from_lame(self.lame_lambda, self.lame_mu)[0]
 
     @property
     def poisson_ratio(self) -> float:
-        return self.lame_lambda / (2.0 * (self.lame_lambda + self.lame_mu))
+        return young_from_lame(self.lame_lambda, self.lame_mu)[1]
 
     @property
     def p_wave_speed(self) -> float:
