@@ -210,9 +210,10 @@ def equal_spheres_head_on(radius: float, density: float, youngs_modulus: float, 
 class HertzImpact:
     """Quasi-static Hertz impact of an elastic sphere on a flat of infinite mass (Johnson sec. 11.4).
 
-    The flat is rigid by default; an elastic floor (a thick block: a half-space) enters only through the
-    combined modulus 1/E* = (1 - nu^2)/E + (1 - nu_f^2)/E_f. The maxima and the force history are those of
-    `HertzCollision(R, m, E*, v)`.
+    The flat is rigid by default; an elastic floor (a thick block: a half-space) enters through the combined
+    modulus 1/E* = (1 - nu^2)/E + (1 - nu_f^2)/E_f, and a floor free to move as a whole (a floating block, its
+    waves short against the contact) through the effective mass 1/m* = 1/m + 1/M. The maxima and the force
+    history are those of `HertzCollision(R, m*, E*, v)`.
 
     Attributes:
         radius: Sphere radius R in m.
@@ -222,6 +223,7 @@ class HertzImpact:
         speed: Impact speed v in m/s.
         floor_youngs_modulus: Young's modulus of the floor in Pa; None (or inf) for a rigid floor.
         floor_poisson_ratio: Poisson's ratio of the floor; needed with floor_youngs_modulus.
+        floor_mass: The floor's mass M in kg where it can move as a whole (a free block); None (or inf): fixed.
     """
 
     radius: float
@@ -231,6 +233,7 @@ class HertzImpact:
     speed: float
     floor_youngs_modulus: float | None = None
     floor_poisson_ratio: float | None = None
+    floor_mass: float | None = None
 
     def __post_init__(self):
         combined_modulus(self.youngs_modulus, self.poisson_ratio, self.floor_youngs_modulus,
@@ -259,9 +262,16 @@ class HertzImpact:
                                 self.floor_poisson_ratio)
 
     @property
+    def effective_mass(self):
+        """m* = m M / (m + M) in kg (m for a fixed floor)."""
+        if self.floor_mass is None or math.isinf(self.floor_mass):
+            return self.mass
+        return 1.0 / (1.0 / self.mass + 1.0 / self.floor_mass)
+
+    @property
     def collision(self) -> HertzCollision:
-        """The same impact as a `HertzCollision` (R, m, E*, v)."""
-        return HertzCollision(self.radius, self.mass, self.e_star, self.speed)
+        """The same impact as a `HertzCollision` (R, m*, E*, v)."""
+        return HertzCollision(self.radius, self.effective_mass, self.e_star, self.speed)
 
     @property
     def stiffness(self):

@@ -113,11 +113,15 @@ class RunData:
                 self.floor_youngs, self.floor_nu = self.youngs, self.nu
         self.e_star = hertz.combined_modulus(self.youngs, self.nu, self.floor_youngs, self.floor_nu)
         self.mass = hertz.sphere_mass(self.radius, self.density)
+        self.floor_mass = None  # a free floor's mass (config/scene.py Scene.floor_mass)
+        if self.floor is not None and floor.get("support") == "free":
+            self.floor_mass = (math.pi * float(floor["radius"]) ** 2 * float(floor["thickness"])
+                               * float(floor.get("density") or self.density))
         v = float(self.summary.get("impact_speed") or 0.0)
         self.speed = v
         self.impact = hertz.HertzImpact(self.radius, self.density, self.youngs, self.nu, v,
-                                        floor_youngs_modulus=self.floor_youngs,
-                                        floor_poisson_ratio=self.floor_nu) if v > 0 else None
+                                        floor_youngs_modulus=self.floor_youngs, floor_poisson_ratio=self.floor_nu,
+                                        floor_mass=self.floor_mass) if v > 0 else None
         ps = self.folder / "plastic_snapshots.npz"
         self.plastic = dict(np.load(ps, allow_pickle=False)) if ps.exists() else None
         sh = self.folder / "stress_history.csv"
@@ -158,14 +162,15 @@ class RunData:
             return None
         return thornton.ThorntonImpact.from_ball(self.radius, self.density, self.youngs, self.nu, self.speed,
                                                  body[1], floor_youngs_modulus=self.floor_youngs,
-                                                 floor_poisson_ratio=self.floor_nu)
+                                                 floor_poisson_ratio=self.floor_nu, floor_mass=self.floor_mass)
 
     def first_yield(self) -> thornton.FirstYieldContact | None:
         """Johnson's first yield of the Hertz field (`thornton.first_yield_contact`) for the yielding body."""
         body = self.yielding_body()
         if body is None:
             return None
-        return thornton.first_yield_contact(self.radius, self.mass, self.e_star, body[2], body[1])
+        mass = self.mass if self.floor_mass is None else 1.0 / (1.0 / self.mass + 1.0 / self.floor_mass)
+        return thornton.first_yield_contact(self.radius, mass, self.e_star, body[2], body[1])
 
     def plastic_work_history(self) -> np.ndarray | None:
         """Plastic work (J) of the ball plus the floor at the history rows, or None if no body is j2."""

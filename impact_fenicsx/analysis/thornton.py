@@ -98,12 +98,16 @@ class ThorntonImpact:
     @classmethod
     def from_ball(cls, radius: float, density: float, youngs_modulus: float, poisson_ratio: float, speed: float,
                   yield_strength: float, pressure_factor: float = LIMITING_PRESSURE_FACTOR,
-                  floor_youngs_modulus: float | None = None, floor_poisson_ratio: float | None = None
-                  ) -> ThorntonImpact:
-        """A ball on a flat of infinite mass, rigid unless the floor's E and nu are given; p_y = factor Y."""
+                  floor_youngs_modulus: float | None = None, floor_poisson_ratio: float | None = None,
+                  floor_mass: float | None = None) -> ThorntonImpact:
+        """A ball on a flat, rigid unless the floor's E and nu are given, of infinite mass unless floor_mass
+        (kg: a free block; the effective mass m M / (m + M) then moves in the relative coordinate); p_y =
+        factor Y. The restitution is then that of the relative speeds."""
         e_star = combined_modulus(youngs_modulus, poisson_ratio, floor_youngs_modulus, floor_poisson_ratio)
-        return cls(radius, sphere_mass(radius, density), e_star,
-                   limiting_pressure(yield_strength, pressure_factor), speed)
+        m = sphere_mass(radius, density)
+        if floor_mass is not None and math.isfinite(floor_mass):
+            m = 1.0 / (1.0 / m + 1.0 / floor_mass)
+        return cls(radius, m, e_star, limiting_pressure(yield_strength, pressure_factor), speed)
 
     @classmethod
     def thesis_case(cls, speed: float = 2.0, yield_strength: float = 2e9,

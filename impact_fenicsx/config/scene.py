@@ -296,6 +296,27 @@ class Scene:
         return self.ball.wave_speed
 
     @property
+    def floor_mass(self) -> float | None:
+        """The mass of a floor free to move as a whole (floor.support = "free": pi R_f^2 T rho_f, kg); None for
+        one that cannot (rigid, fixed, absorbing)."""
+        f = self.floor
+        if not f.deformable or f.support != "free":
+            return None
+        return math.pi * f.radius**2 * f.thickness * self.floor_material["density"]
+
+    def hertz_impact(self, speed: float | None = None):
+        """The quasi-static Hertz impact of this scene (analysis/hertz.py HertzImpact) at `speed` (default: the
+        impact speed): the ball, and the floor's modulus and, for a free floor, its mass."""
+        from ..analysis.hertz import HertzImpact
+
+        b, floor = self.ball, self.floor_material
+        return HertzImpact(b.radius, b.density, b.youngs_modulus, b.poisson_ratio,
+                           self.impact_speed if speed is None else speed,
+                           floor_youngs_modulus=floor["youngs_modulus"] if floor else None,
+                           floor_poisson_ratio=floor["poisson_ratio"] if floor else None,
+                           floor_mass=self.floor_mass)
+
+    @property
     def floor_material(self) -> dict[str, float] | None:
         """The deformable floor's material, the ball's values where the floor's keys were left out (SI units):
         youngs_modulus, poisson_ratio, lame_lambda, lame_mu, density, yield_strength, hardening_modulus,
@@ -319,14 +340,7 @@ class Scene:
         if self.time.dt is not None:
             return self.time.dt
         if self.time.cfl is None and self.contact.scheme in DEFAULT_STEPS_PER_CONTACT and self.impact_speed > 0:
-            from ..analysis.hertz import HertzImpact
-
-            b = self.ball
-            floor = self.floor_material
-            t_c = HertzImpact(b.radius, b.density, b.youngs_modulus, b.poisson_ratio, self.impact_speed,
-                              floor_youngs_modulus=floor["youngs_modulus"] if floor else None,
-                              floor_poisson_ratio=floor["poisson_ratio"] if floor else None).contact_time
-            return t_c / DEFAULT_STEPS_PER_CONTACT[self.contact.scheme]
+            return self.hertz_impact().contact_time / DEFAULT_STEPS_PER_CONTACT[self.contact.scheme]
         cfl = DEFAULT_CFL[self.contact.scheme] if self.time.cfl is None else self.time.cfl
         return cfl * self.mesh.size_contact / self.ball.wave_speed
 

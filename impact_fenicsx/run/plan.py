@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..analysis.advice import time_step_advice
-from ..analysis.hertz import HertzImpact, static_contact
+from ..analysis.hertz import static_contact
 
 MAX_CELLS = 4e6  # triangles; far beyond what a 2-core machine steps in reasonable time (10 um: 50 000)
 MAX_CANDIDATES = 2000  # contact candidates: the precomputed responses hold n_c x n_dofs numbers
@@ -83,11 +83,9 @@ def plan_run(scene) -> RunPlan:
     warnings = []
     hertz = None
     a_ref = 0.0
-    floor = scene.floor_material  # None for the rigid floor: Hertz with the combined modulus of both bodies
-    floor_e = {"floor_youngs_modulus": floor["youngs_modulus"], "floor_poisson_ratio": floor["poisson_ratio"]} \
-        if floor else {}
-    if v > 0:
-        h = HertzImpact(b.radius, b.density, b.youngs_modulus, b.poisson_ratio, v, **floor_e)
+    floor = scene.floor_material  # None for the rigid floor
+    if v > 0:  # Hertz with the combined modulus of both bodies (and the effective mass for a free floor)
+        h = scene.hertz_impact()
         hertz = h.as_dict()
         a_ref = h.max_contact_radius
     e_star = b.youngs_modulus / (1.0 - b.poisson_ratio**2)

@@ -287,5 +287,8 @@ def report_result(s: dict) -> None:
     log.info("contact radius    %.5e m %s", s["max_contact_radius"], rel("max_contact_radius"))
     if s["restitution"] is not None:
         log.info("restitution       %.6f (rebound %.5e m/s)", s["restitution"], s["rebound_speed"])
+    if s.get("restitution_relative") is not None:
+        log.info("  relative        %.6f (floor %.5e m/s; (v_ball' - v_floor') / v0)", s["restitution_relative"],
+                 s["floor_velocity"])
     log.info("energy: max rise %.2e of initial, penetration %.2e m, %d steps, wall %.2f s on %d rank(s)",
              s["energy_max_rel_increase"], s["max_penetration"], s["nsteps"], s["wall_time"], s["ranks"])

@@ -429,6 +429,12 @@ class ImpactSimulation:
             "rebound_speed": rebound if separated else None,
             "restitution": (rebound / v0) if (separated and v0 > 0) else None,
         }
+        if self.floor is not None:
+            # a floor that moves (support "free"): the ball's rebound alone says little; Newton's restitution
+            # compares the speeds of separation and approach, e = (v_ball' - v_floor') / v0 (floor at rest before)
+            floor_v = self.floor.mean_vertical_velocity()
+            rec["floor_velocity"] = floor_v if separated else None
+            rec["restitution_relative"] = (rebound - floor_v) / v0 if (separated and v0 > 0) else None
         if self.floor_plastic:
             rec["floor_permanent_dent"] = st.floor_dent_sum / st.dent_time if st.dent_time > 0 else None
             rec["floor_plastic_dissipation"] = self.ledger.accumulated["floor_plastic"] - st.floor_plastic_start
@@ -524,6 +530,8 @@ class ImpactSimulation:
                 "floor_ndofs": self.floor.ndofs,
                 "floor_mass": self.floor.mass,
                 "floor_energy_final": values["floor_kinetic"] + values["floor_elastic"],
+                "floor_velocity": first["floor_velocity"],
+                "restitution_relative": first["restitution_relative"],
             })
             if "absorbed" in self.ledger.accumulated:
                 out["floor_energy_absorbed"] = self.ledger.accumulated["absorbed"]

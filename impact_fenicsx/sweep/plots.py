@@ -48,22 +48,29 @@ def theory(scene: Scene) -> dict[str, float]:
 
     Elastic: Hertz (restitution 1). j2: Thornton 1997 with p_y = 1.6 Y, contact time from its time
     integration (rtol 1e-6: a curve to look at), the dent delta_r, and the plastic work 1/2 m v^2 - rebound energy.
+    Both with the floor's modulus, and for a free floor (mass M) its effective mass; the ball's own restitution
+    is then (e M - m) / (m + M) of the relative one e (momentum).
     """
-    from ..analysis.hertz import HertzImpact
-
     b, v = scene.ball, scene.impact_speed
     if v <= 0:
         return {}
+    floor, M = scene.floor_material, scene.floor_mass
+
+    def own(e: float) -> float:
+        return e if M is None else (e * M - b.mass) / (b.mass + M)
+
     if ball_model(scene) == "j2":
         from ..analysis.thornton import ThorntonImpact  # scipy: imported only for plastic balls
 
-        t = ThorntonImpact.from_ball(b.radius, b.density, b.youngs_modulus, b.poisson_ratio, v, b.yield_strength)
-        return {"restitution": t.restitution, "contact_time": float(t.time_history(rtol=1e-6).contact_time),
+        t = ThorntonImpact.from_ball(b.radius, b.density, b.youngs_modulus, b.poisson_ratio, v, b.yield_strength,
+                                     floor_youngs_modulus=floor["youngs_modulus"] if floor else None,
+                                     floor_poisson_ratio=floor["poisson_ratio"] if floor else None, floor_mass=M)
+        return {"restitution": own(t.restitution), "contact_time": float(t.time_history(rtol=1e-6).contact_time),
                 "max_contact_force": t.max_force, "max_contact_radius": t.max_contact_radius,
                 "max_indentation": t.max_approach, "dent": t.residual_approach,
                 "plastic_work": t.kinetic_energy - t.rebound_energy}
-    h = HertzImpact(b.radius, b.density, b.youngs_modulus, b.poisson_ratio, v)
-    return {"restitution": 1.0, "contact_time": h.contact_time, "max_contact_force": h.max_contact_force,
+    h = scene.hertz_impact()
+    return {"restitution": own(1.0), "contact_time": h.contact_time, "max_contact_force": h.max_contact_force,
             "max_contact_radius": h.max_contact_radius, "max_indentation": h.max_indentation}
 
 

@@ -364,3 +364,17 @@ def test_two_spheres_with_a_flat_is_the_floor_case(thesis):
     m1, m2 = hertz.sphere_mass(0.01, 7850.0), hertz.sphere_mass(0.02, 2500.0)
     assert pair.radius == pytest.approx(0.01 * 0.02 / 0.03, rel=1e-15)
     assert pair.mass == pytest.approx(m1 * m2 / (m1 + m2), rel=1e-15)
+
+
+@pytest.mark.parametrize("mass_ratio", [0.5, 1.0, 20.0])
+def test_a_free_floor_enters_through_the_effective_mass(thesis, mass_ratio):
+    """A floor of mass M free to move: the relative motion is a sphere of mass m M / (m + M) on a fixed flat
+    (Johnson sec. 11.4), so t_c ~ m*^(2/5) and F_max ~ m*^(3/5) against the fixed floor; infinite M is it."""
+    M = mass_ratio * thesis.mass
+    free = hertz.HertzImpact.thesis_case(floor_mass=M)
+    ratio = M / (thesis.mass + M)
+    assert free.effective_mass == pytest.approx(thesis.mass * ratio, rel=1e-15)
+    assert free.contact_time == pytest.approx(thesis.contact_time * ratio**0.4, rel=1e-12)
+    assert free.max_contact_force == pytest.approx(thesis.max_contact_force * ratio**0.6, rel=1e-12)
+    assert free.max_indentation == pytest.approx(thesis.max_indentation * ratio**0.4, rel=1e-12)
+    assert hertz.HertzImpact.thesis_case(floor_mass=math.inf).as_dict() == thesis.as_dict()

@@ -71,6 +71,37 @@ def test_a_free_block_takes_the_momentum_the_ball_gives_up():
     p0 = -s["mass"] * s["impact_speed"]
     assert np.abs(np.array(seen) - p0).max() < 1e-9 * abs(p0)
     assert s["rebound_speed"] < s["impact_speed"]
+    # the summary's floor velocity is the one momentum gives; Newton's restitution compares the relative speeds
+    m, M, v0 = s["mass"], s["floor_mass"], s["impact_speed"]
+    assert s["floor_velocity"] == pytest.approx(-m * (v0 + s["rebound_speed"]) / M, rel=1e-8, abs=0)
+    assert s["restitution_relative"] == pytest.approx((s["rebound_speed"] - s["floor_velocity"]) / v0,
+                                                      rel=1e-14, abs=0)
+    # the rigid-body limit, a 1-D elastic collision of the two masses: the ball goes on at (M - m)/(m + M) v0
+    # (the block is the lighter one here: the ball keeps moving down, restitution < 0) and the block leaves at
+    # 2 m/(m + M) v0; the vibration keeps 0.03 % of the energy (measured), so the speeds agree to 1e-3 v0
+    assert M < m and s["restitution"] < 0.0
+    assert s["rebound_speed"] == pytest.approx((M - m) / (m + M) * v0, rel=0, abs=1e-3 * v0)
+    assert s["floor_velocity"] == pytest.approx(-2.0 * m / (m + M) * v0, rel=0, abs=1e-3 * v0)
+    assert 0.999 < s["restitution_relative"] <= 1.0
+
+
+def test_a_free_block_enters_hertz_through_the_effective_mass():
+    """A floating 1 cm block (0.025 kg, lighter than the ball): Hertz of the relative motion has the effective
+    mass m M / (m + M), which shortens the contact by (M / (m + M))^(2/5) = 0.71 and lowers the force by
+    0.60. The finite element run keeps, against it, the error the clamped block has against its own Hertz
+    (the same mesh and bodies; measured -2.19 / -2.34 % contact time and +3.21 / +3.67 % force, clamped / free),
+    where the infinite-mass Hertz would be 29 % and 40 % off."""
+    block = [*ELASTIC, "floor.thickness=0.01", "floor.radius=0.01"]
+    fixed, _, _ = _run(block)
+    free, _, _ = _run([*block, "floor.support=free"])
+    m, M = 4.0 / 3.0 * np.pi * 0.01**3 * 7850.0, np.pi * 0.01**2 * 0.01 * 7850.0  # the exact sphere and cylinder
+    assert free["floor_mass"] == pytest.approx(M, rel=1e-6)  # the floor's finite element mass: straight edges
+    ratio = M / (m + M)
+    for key, power in (("contact_time", 0.4), ("max_contact_force", 0.6)):
+        assert free["hertz"][key] == pytest.approx(fixed["hertz"][key] * ratio**power, rel=1e-12), key
+        err_fixed = fixed[key] / fixed["hertz"][key] - 1.0
+        free_err = free[key] / free["hertz"][key] - 1.0
+        assert abs(free_err - err_fixed) < 0.01, (key, free_err, err_fixed)
 
 
 @pytest.mark.parametrize("floor", [ELASTIC, [*ELASTIC, "floor.support=absorbing"]], ids=["fixed", "absorbing"])
