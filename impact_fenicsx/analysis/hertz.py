@@ -224,6 +224,7 @@ class HertzImpact:
         floor_youngs_modulus: Young's modulus of the floor in Pa; None (or inf) for a rigid floor.
         floor_poisson_ratio: Poisson's ratio of the floor; needed with floor_youngs_modulus.
         floor_mass: The floor's mass M in kg where it can move as a whole (a free block); None (or inf): fixed.
+        floor_radius: The floor's radius of curvature R_f in m (a second sphere): 1/R* = 1/R + 1/R_f; None: flat.
     """
 
     radius: float
@@ -234,6 +235,7 @@ class HertzImpact:
     floor_youngs_modulus: float | None = None
     floor_poisson_ratio: float | None = None
     floor_mass: float | None = None
+    floor_radius: float | None = None
 
     def __post_init__(self):
         combined_modulus(self.youngs_modulus, self.poisson_ratio, self.floor_youngs_modulus,
@@ -271,7 +273,8 @@ class HertzImpact:
     @property
     def collision(self) -> HertzCollision:
         """The same impact as a `HertzCollision` (R, m*, E*, v)."""
-        return HertzCollision(self.radius, self.effective_mass, self.e_star, self.speed)
+        radius = self.radius if self.floor_radius is None else 1.0 / (1.0 / self.radius + 1.0 / self.floor_radius)
+        return HertzCollision(radius, self.effective_mass, self.e_star, self.speed)
 
     @property
     def stiffness(self):

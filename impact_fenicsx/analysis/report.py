@@ -113,15 +113,19 @@ class RunData:
                 self.floor_youngs, self.floor_nu = self.youngs, self.nu
         self.e_star = hertz.combined_modulus(self.youngs, self.nu, self.floor_youngs, self.floor_nu)
         self.mass = hertz.sphere_mass(self.radius, self.density)
-        self.floor_mass = None  # a free floor's mass (config/scene.py Scene.floor_mass)
+        self.floor_mass = self.floor_radius = None  # a free floor's mass, a spherical one's radius (Scene)
         if self.floor is not None and floor.get("support") == "free":
-            self.floor_mass = (math.pi * float(floor["radius"]) ** 2 * float(floor["thickness"])
-                               * float(floor.get("density") or self.density))
+            rho_f = float(floor.get("density") or self.density)
+            if floor.get("shape") == "sphere":
+                self.floor_radius = float(floor["radius"])
+                self.floor_mass = hertz.sphere_mass(self.floor_radius, rho_f)
+            else:
+                self.floor_mass = math.pi * float(floor["radius"]) ** 2 * float(floor["thickness"]) * rho_f
         v = float(self.summary.get("impact_speed") or 0.0)
         self.speed = v
         self.impact = hertz.HertzImpact(self.radius, self.density, self.youngs, self.nu, v,
                                         floor_youngs_modulus=self.floor_youngs, floor_poisson_ratio=self.floor_nu,
-                                        floor_mass=self.floor_mass) if v > 0 else None
+                                        floor_mass=self.floor_mass, floor_radius=self.floor_radius) if v > 0 else None
         ps = self.folder / "plastic_snapshots.npz"
         self.plastic = dict(np.load(ps, allow_pickle=False)) if ps.exists() else None
         sh = self.folder / "stress_history.csv"
@@ -162,7 +166,8 @@ class RunData:
             return None
         return thornton.ThorntonImpact.from_ball(self.radius, self.density, self.youngs, self.nu, self.speed,
                                                  body[1], floor_youngs_modulus=self.floor_youngs,
-                                                 floor_poisson_ratio=self.floor_nu, floor_mass=self.floor_mass)
+                                                 floor_poisson_ratio=self.floor_nu, floor_mass=self.floor_mass,
+                                                 floor_radius=self.floor_radius)
 
     def first_yield(self) -> thornton.FirstYieldContact | None:
         """Johnson's first yield of the Hertz field (`thornton.first_yield_contact`) for the yielding body."""
@@ -170,7 +175,8 @@ class RunData:
         if body is None:
             return None
         mass = self.mass if self.floor_mass is None else 1.0 / (1.0 / self.mass + 1.0 / self.floor_mass)
-        return thornton.first_yield_contact(self.radius, mass, self.e_star, body[2], body[1])
+        radius = self.radius if self.floor_radius is None else 1.0 / (1.0 / self.radius + 1.0 / self.floor_radius)
+        return thornton.first_yield_contact(radius, mass, self.e_star, body[2], body[1])
 
     def plastic_work_history(self) -> np.ndarray | None:
         """Plastic work (J) of the ball plus the floor at the history rows, or None if no body is j2."""

@@ -99,14 +99,17 @@ class ThorntonImpact:
     def from_ball(cls, radius: float, density: float, youngs_modulus: float, poisson_ratio: float, speed: float,
                   yield_strength: float, pressure_factor: float = LIMITING_PRESSURE_FACTOR,
                   floor_youngs_modulus: float | None = None, floor_poisson_ratio: float | None = None,
-                  floor_mass: float | None = None) -> ThorntonImpact:
+                  floor_mass: float | None = None, floor_radius: float | None = None) -> ThorntonImpact:
         """A ball on a flat, rigid unless the floor's E and nu are given, of infinite mass unless floor_mass
-        (kg: a free block; the effective mass m M / (m + M) then moves in the relative coordinate); p_y =
-        factor Y. The restitution is then that of the relative speeds."""
+        (kg: a free block; the effective mass m M / (m + M) then moves in the relative coordinate), flat unless
+        floor_radius (m: a second sphere, 1/R* = 1/R + 1/R_f); p_y = factor Y. With a free floor the restitution
+        is that of the relative speeds."""
         e_star = combined_modulus(youngs_modulus, poisson_ratio, floor_youngs_modulus, floor_poisson_ratio)
         m = sphere_mass(radius, density)
         if floor_mass is not None and math.isfinite(floor_mass):
             m = 1.0 / (1.0 / m + 1.0 / floor_mass)
+        if floor_radius is not None:
+            radius = 1.0 / (1.0 / radius + 1.0 / floor_radius)
         return cls(radius, m, e_star, limiting_pressure(yield_strength, pressure_factor), speed)
 
     @classmethod

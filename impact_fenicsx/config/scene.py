@@ -142,6 +142,9 @@ class FloorConfig:
     # "fixed": bottom face clamped; "free": a floating block; "absorbing": Lysmer-Kuhlemeyer dashpots on the
     # bottom and the outer face (waves leave as into a half-space)
     support: str = key(STR, "fixed", choices=("fixed", "free", "absorbing"))
+    # "cylinder": the block or plate of floor.radius and floor.thickness; "sphere": a second ball of radius
+    # floor.radius under the first, touching it at t = 0 (free: support "free"; floor.thickness is not used)
+    shape: str = key(STR, "cylinder", choices=("cylinder", "sphere"))
     material_form: str | None = None  # which pair was given: "youngs" or "lame" (None: the ball's)
 
     @property
@@ -297,16 +300,19 @@ class Scene:
 
     @property
     def floor_mass(self) -> float | None:
-        """The mass of a floor free to move as a whole (floor.support = "free": pi R_f^2 T rho_f, kg); None for
-        one that cannot (rigid, fixed, absorbing)."""
+        """The mass of a floor free to move as a whole (floor.support = "free": pi R_f^2 T rho_f, kg; 4/3 pi
+        R_f^3 rho_f for a sphere); None for one that cannot (rigid, fixed, absorbing)."""
         f = self.floor
         if not f.deformable or f.support != "free":
             return None
+        if f.shape == "sphere":
+            return 4.0 / 3.0 * math.pi * f.radius**3 * self.floor_material["density"]
         return math.pi * f.radius**2 * f.thickness * self.floor_material["density"]
 
     def hertz_impact(self, speed: float | None = None):
         """The quasi-static Hertz impact of this scene (analysis/hertz.py HertzImpact) at `speed` (default: the
-        impact speed): the ball, and the floor's modulus and, for a free floor, its mass."""
+        impact speed): the ball, and the floor's modulus, for a free floor its mass, for a spherical one its
+        radius."""
         from ..analysis.hertz import HertzImpact
 
         b, floor = self.ball, self.floor_material
@@ -314,7 +320,8 @@ class Scene:
                            self.impact_speed if speed is None else speed,
                            floor_youngs_modulus=floor["youngs_modulus"] if floor else None,
                            floor_poisson_ratio=floor["poisson_ratio"] if floor else None,
-                           floor_mass=self.floor_mass)
+                           floor_mass=self.floor_mass,
+                           floor_radius=self.floor.radius if self.floor.shape == "sphere" else None)
 
     @property
     def floor_material(self) -> dict[str, float] | None:
@@ -423,13 +430,20 @@ RULES = (
                    "the consistent operator is the rigid plane's"),
     Rule(("floor.model", "floor.support"),
          lambda v: v["floor.model"] == "rigid" and (
-             v["floor.support"] != "fixed" or any(v.get(f"floor.{k}") is not None for k in FLOOR_MATERIAL_KEYS)),
-         lambda v: "floor.model = 'rigid' has no material and no support, but "
+             v["floor.support"] != "fixed" or v["floor.shape"] != "cylinder"
+             or any(v.get(f"floor.{k}") is not None for k in FLOOR_MATERIAL_KEYS)),
+         lambda v: "floor.model = 'rigid' has no material, no support and no shape, but "
                    + ", ".join([f"floor.{k} = {fmt(v[f'floor.{k}'])}" for k in FLOOR_MATERIAL_KEYS
                                 if v.get(f"floor.{k}") is not None]
                                + ([f"floor.support = {fmt(v['floor.support'])}"] if v["floor.support"] != "fixed"
+                                  else [])
+                               + ([f"floor.shape = {fmt(v['floor.shape'])}"] if v["floor.shape"] != "cylinder"
                                   else []))
                    + " given: set floor.model = 'elastic' or 'j2'"),
+    Rule(("floor.shape", "floor.support"),
+         lambda v: v["floor.shape"] == "sphere" and v["floor.model"] != "rigid" and v["floor.support"] != "free",
+         lambda v: "floor.shape = 'sphere' is a second ball, which moves as a whole: it needs floor.support = 'free' "
+                   f"(got {fmt(v['floor.support'])})"),
     Rule(("floor.model",),
          lambda v: v["floor.model"] == "elastic" and any(v.get(f"floor.{k}") is not None for k in FLOOR_J2_KEYS),
          lambda v: "floor.model = 'elastic' has no plasticity, but "

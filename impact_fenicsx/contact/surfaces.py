@@ -40,13 +40,15 @@ def _lagrange_weights(nodes: npt.NDArray[np.float64], x: float) -> npt.NDArray[n
 
 
 class FloorSurface:
-    """The deformable floor's top face z = top as the floor's side of the contact pair with the ball's candidates.
+    """The deformable floor's top face as the floor's side of the contact pair with the ball's candidates: the
+    plane z = top of a block, or the arc about the north pole of a spherical floor (its height under candidate i
+    interpolated on its edges as the displacement is).
 
     Small displacements, frictionless: candidate i keeps its radius r_i, and the floor's part of its gap is the
     vertical displacement of the top face under it, interpolated on the top-face edge that contains r_i with the
     element's own shape functions (linear for P1, quadratic for P2):
 
-        g_i = phi0_i + u_ball,z(i) - (N u_floor)_i,   (N u)_i = sum_k N_ik u_z(node k),   phi0_i = z_i - top.
+        g_i = phi0_i + u_ball,z(i) - (N u_floor)_i,   (N u)_i = sum_k N_ik u_z(node k),   phi0_i = z_i - (N z)_i.
 
     So G_floor = -N, and the force of lambda_j on the floor is -lambda_j N_j^T e_z (the ball pushes down at r_j):
     F = G, the Delassus block G S^-1 G^T is symmetric positive semi-definite, and the contact work
@@ -113,9 +115,11 @@ class FloorSurface:
         self.radius = comm.allreduce(r_b.max(initial=-np.inf), op=MPI.MAX)
         if not np.isfinite(self.radius):
             raise ContactError(f"FloorSurface: the floor has no facet tagged {int(tag)} (its top face)")
-        if z_hi - z_lo > 1e-9 * max(self.radius, abs(z_hi)):
-            raise ContactError(f"FloorSurface: the top face is not flat (z from {z_lo:.6e} to {z_hi:.6e} m)")
-        self.top = self.height = 0.5 * (z_lo + z_hi)
+        # a flat top face (a block) keeps phi0 = z - top; a curved one (a spherical floor) takes the height of
+        # the top edge under each candidate, interpolated like the displacement
+        self.flat = z_hi - z_lo <= 1e-9 * max(self.radius, abs(z_hi))
+        self.top = self.height = 0.5 * (z_lo + z_hi) if self.flat else z_hi
+        self.top_under = np.zeros(n)  # the undeformed top face's height under each candidate, m
 
         # each candidate on one edge: r_a <= r_i < r_b, the outer end r_i = radius on the last edge
         on = (r_a[:, None] <= r[None, :]) & ((r[None, :] < r_b[:, None])
@@ -128,7 +132,11 @@ class FloorSurface:
             rows.append(np.full(n_per_edge, i))
             nodes.append(imap.local_to_global(edge_nodes[e].astype(np.int32)))
             weights.append(_lagrange_weights(edge_r[e], r[i]))
+            self.top_under[i] = weights[-1] @ edge_z[e]
         comm.Allreduce(MPI.IN_PLACE, claims, op=MPI.SUM)
+        comm.Allreduce(MPI.IN_PLACE, self.top_under, op=MPI.SUM)  # each candidate claimed once (checked below)
+        if self.flat:
+            self.top_under[:] = self.top
         if (claims == 0).any():
             missing = np.flatnonzero(claims == 0)
             if r[missing].max() > self.radius:
@@ -185,8 +193,11 @@ class FloorSurface:
 
     # -- the pair's surface ------------------------------------------------------------------------------------
     def initial_gaps(self, r: npt.NDArray[np.float64], z: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        """phi0_i = z_i - top (eq. 2.22: the distance to the undeformed top face at t = 0), m."""
-        return z - self.top
+        """phi0_i = z_i - top(r_i) (eq. 2.22: the vertical distance to the undeformed top face at t = 0), m;
+        `r` must be the candidates' radii this surface was built for."""
+        if not np.array_equal(r, self.r):
+            raise ContactError("FloorSurface.initial_gaps: not the candidates' radii it was built for")
+        return z - self.top if self.flat else z - self.top_under
 
     # -- the side's interface (contact/pair.py BallSide) ------------------------------------------------------
     def values_at(self, u_local: npt.NDArray[np.float64], out: npt.NDArray[np.float64] | None = None):

@@ -46,13 +46,15 @@ class Tag(IntEnum):
 
 
 class FloorTag(IntEnum):
-    """gmsh physical tags of the floor's rectangle (numbers distinct from the ball's `Tag`)."""
+    """gmsh physical tags of the floor's rectangle, or of a spherical floor's half disk (numbers distinct from
+    the ball's `Tag`)."""
 
     DOMAIN = 2
     AXIS = 21  # r = 0
-    TOP = 22  # z = top: the contact face
-    BOTTOM = 23  # z = top - thickness
-    OUTER = 24  # r = radius
+    TOP = 22  # the contact face: z = top (rectangle), the arc about the north pole (sphere)
+    BOTTOM = 23  # z = top - thickness (rectangle)
+    OUTER = 24  # r = radius (rectangle)
+    SURFACE = 25  # the rest of a spherical floor's surface (free)
 
 
 def _digest(p, version: int, **extra) -> str:
@@ -242,7 +244,60 @@ def _generate_floor(p: FloorMeshParameters, path: Path) -> None:
         gmsh.finalize()
 
 
-_GENERATORS: dict[type, Callable[..., None]] = {MeshParameters: _generate_ball, FloorMeshParameters: _generate_floor}
+@dataclass(frozen=True)
+class FloorSphereMeshParameters:
+    """A spherical floor (a second ball under the first, floor.shape = "sphere"): the ball's half disk of radius
+    `radius` (its parameters as in `MeshParameters`) mirrored about z = top, so that its north pole is at
+    (0, top), where the ball's south pole touches it at t = 0, and its centre at (0, top - radius). For equal
+    spheres the two meshes are mirror images node for node: the discrete problem has the symmetry of the
+    continuous one (docs/floor.md, two balls head-on)."""
+
+    radius: float
+    size_contact: float
+    size_far: float
+    refine_radius: float
+    contact_arc_radius: float
+    top: float
+
+    prefix: ClassVar[str] = "floorsphere"
+
+    def key(self) -> str:
+        return _digest(self, GENERATOR_VERSION, body="floorsphere")
+
+    @property
+    def ball(self) -> MeshParameters:
+        return MeshParameters(self.radius, self.size_contact, self.size_far, self.refine_radius,
+                              self.contact_arc_radius)
+
+
+def _generate_floor_sphere(p: FloorSphereMeshParameters, path: Path) -> None:
+    """The ball's mesh of p.ball, mirrored (z -> top - radius - z) and tagged as a floor: CONTACT -> TOP,
+    SURFACE -> SURFACE, AXIS -> AXIS. Serial, rank 0 only. The mirror reverses the triangles' orientation,
+    which the forms do not see (FFCx integrates with |det J|, and J^-T keeps the facet normals outward)."""
+    import gmsh
+
+    _generate_ball(p.ball, path)
+    renamed = {Tag.DOMAIN: FloorTag.DOMAIN, Tag.AXIS: FloorTag.AXIS, Tag.CONTACT: FloorTag.TOP,
+               Tag.SURFACE: FloorTag.SURFACE}
+    gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.open(str(path))
+        gmsh.model.mesh.affineTransform([1, 0, 0, 0, 0, -1, 0, p.top - p.radius, 0, 0, 1, 0])
+        groups = {tag: (dim, list(gmsh.model.getEntitiesForPhysicalGroup(dim, tag)))
+                  for dim, tag in gmsh.model.getPhysicalGroups()}
+        gmsh.model.removePhysicalGroups()
+        for old, new in renamed.items():
+            dim, entities = groups[int(old)]
+            gmsh.model.addPhysicalGroup(dim, entities, int(new))
+        gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
+        gmsh.write(str(path))
+    finally:
+        gmsh.finalize()
+
+
+_GENERATORS: dict[type, Callable[..., None]] = {MeshParameters: _generate_ball, FloorMeshParameters: _generate_floor,
+                                                FloorSphereMeshParameters: _generate_floor_sphere}
 
 
 def mesh_path(p: MeshParameters | FloorMeshParameters, directory: Path = MESH_DIR) -> Path:
@@ -347,9 +402,10 @@ def load_mesh(p: MeshParameters | FloorMeshParameters, comm: MPI.Comm = MPI.COMM
     return msh, cell_tags, facet_tags, generated
 
 
-def load_floor_mesh(p: FloorMeshParameters, comm: MPI.Comm = MPI.COMM_WORLD, directory: Path = MESH_DIR):
+def load_floor_mesh(p: FloorMeshParameters | FloorSphereMeshParameters, comm: MPI.Comm = MPI.COMM_WORLD,
+                    directory: Path = MESH_DIR):
     """The floor's mesh (cached, distributed): (msh, cell_tags, facet_tags, generated), tags `FloorTag`.
     Collective on comm."""
-    if not isinstance(p, FloorMeshParameters):
+    if not isinstance(p, (FloorMeshParameters, FloorSphereMeshParameters)):
         raise TypeError(f"load_floor_mesh needs FloorMeshParameters, not {type(p).__name__}")
     return load_mesh(p, comm, directory)

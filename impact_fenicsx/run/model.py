@@ -16,7 +16,15 @@ from ..contact.candidates import CandidateSet
 from ..contact.pair import BallSide, ContactPair
 from ..contact.surfaces import FloorSurface, RigidPlane
 from ..geometry.kinematics import Axisymmetric
-from ..geometry.mesh import FloorMeshParameters, FloorTag, MeshParameters, Tag, load_floor_mesh, load_mesh
+from ..geometry.mesh import (
+    FloorMeshParameters,
+    FloorSphereMeshParameters,
+    FloorTag,
+    MeshParameters,
+    Tag,
+    load_floor_mesh,
+    load_mesh,
+)
 from ..integrators.schemes import make_scheme
 from ..physics import forms
 from ..physics.materials import ElasticMaterial, PlasticMaterial
@@ -159,11 +167,15 @@ def floor_material(scene) -> ElasticMaterial:
     return ElasticMaterial(m["density"], m["lame_lambda"], m["lame_mu"])
 
 
-def floor_mesh_parameters(scene, plan) -> FloorMeshParameters:
+def floor_mesh_parameters(scene, plan) -> FloorMeshParameters | FloorSphereMeshParameters:
     """The floor's mesh: refined under the contact like the ball (mesh.size_contact within the refine radius,
     growing to mesh.size_far), then graded on to a tenth of the smallest of the block's size and the shear
-    wavelength c_S t_contact far away."""
+    wavelength c_S t_contact far away. A spherical floor is meshed as the ball is (mirrored), with its own
+    radius."""
     f, mesh = scene.floor, scene.mesh
+    if f.shape == "sphere":
+        return FloorSphereMeshParameters(f.radius, mesh.size_contact, mesh.size_far, plan.refine_radius,
+                                         min(plan.candidate_radius, 0.9 * f.radius), -scene.ball.radius)
     mat = floor_material(scene)
     t_c = plan.hertz["contact_time"] if plan.hertz else plan.expected_end
     size_max = max(mesh.size_far, min(f.thickness, f.radius, mat.s_wave_speed * t_c) / 10.0)
@@ -172,7 +184,7 @@ def floor_mesh_parameters(scene, plan) -> FloorMeshParameters:
 
 
 def build_floor(scene, plan, comm, timers, cand: CandidateSet,
-                register) -> tuple[Body, FloorSurface, FloorMeshParameters]:
+                register) -> tuple[Body, FloorSurface, FloorMeshParameters | FloorSphereMeshParameters]:
     """The deformable floor: mesh, space, supports, its top face as the contact surface of the ball's
     candidates, and its operators. `register(body)` as for build_ball. Collective."""
     f = scene.floor

@@ -299,8 +299,7 @@ class ImpactSimulation:
             if self._force_scale is not None:
                 np.multiply(st.lam, self._force_scale, out=forces)
 
-            u_cm = ball.mean_vertical_displacement()
-            indentation = st.cm_start - u_cm
+            indentation = st.cm_start - self._cm_position()
             st.max_indentation = max(st.max_indentation, indentation)
             if force > 0.0:
                 st.last_positive = (t - h, st.prev_force, t, force)
@@ -320,12 +319,16 @@ class ImpactSimulation:
                     st.end = None
             if separated and self.plastic:
                 # the permanent flattening on the axis: the pole's height over the centre of mass, averaged
-                # over the free flight after separation (the ball's vibration averages out)
-                dent = (st.g[0] - phi0_pole + self._floor_pole_displacement()) - u_cm
+                # over the free flight after separation (the ball's vibration averages out); a free floor's
+                # top on the axis likewise over its own centre of mass
+                u_floor = self._floor_pole_displacement()
+                dent = (st.g[0] - phi0_pole + u_floor) - ball.mean_vertical_displacement()
                 st.dent_sum += dent * h
                 st.dent_sq += dent * dent * h
                 st.dent_time += h
-                st.floor_dent_sum -= self._floor_pole_displacement() * h
+                if self.floor is not None and sc.floor.support == "free":
+                    u_floor -= self.floor.mean_vertical_displacement()
+                st.floor_dent_sum -= u_floor * h
 
             energies = None
             if k % every == 0 or st.separated_at == t:
@@ -376,7 +379,7 @@ class ImpactSimulation:
         st.g -= g_min
         self.ledger.add("relaunch_work", self.ledger.mechanical() - e_before)
         st.impact_start = st.t
-        st.cm_start = ball.mean_vertical_displacement()
+        st.cm_start = self._cm_position()
         st.plastic_start = self.ledger.accumulated.get("plastic", 0.0)
         st.floor_plastic_start = self.ledger.accumulated.get("floor_plastic", 0.0)
         st.end = None
@@ -386,6 +389,15 @@ class ImpactSimulation:
         st.prev_force = 0.0
         st.max_force = st.max_force_time = st.max_radius = st.max_indentation = 0.0
         st.dent_sum = st.dent_sq = st.dent_time = st.floor_dent_sum = 0.0
+
+    def _cm_position(self) -> float:
+        """The ball's centre-of-mass displacement along z (m), relative to the floor's when the floor moves as a
+        whole (support "free"): the indentation is the approach of the two centres of mass since the impact
+        began (for a clamped or absorbing floor, the ball's own: the floor's far field stays)."""
+        u = self.ball.mean_vertical_displacement()
+        if self.floor is not None and self.scene.floor.support == "free":
+            u -= self.floor.mean_vertical_displacement()
+        return u
 
     def approach_velocity(self) -> float:
         """The ball's centre of mass velocity towards the floor, relative to the floor's (m/s; < 0: apart)."""

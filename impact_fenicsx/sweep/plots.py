@@ -64,7 +64,8 @@ def theory(scene: Scene) -> dict[str, float]:
 
         t = ThorntonImpact.from_ball(b.radius, b.density, b.youngs_modulus, b.poisson_ratio, v, b.yield_strength,
                                      floor_youngs_modulus=floor["youngs_modulus"] if floor else None,
-                                     floor_poisson_ratio=floor["poisson_ratio"] if floor else None, floor_mass=M)
+                                     floor_poisson_ratio=floor["poisson_ratio"] if floor else None, floor_mass=M,
+                                     floor_radius=scene.floor.radius if scene.floor.shape == "sphere" else None)
         return {"restitution": own(t.restitution), "contact_time": float(t.time_history(rtol=1e-6).contact_time),
                 "max_contact_force": t.max_force, "max_contact_radius": t.max_contact_radius,
                 "max_indentation": t.max_approach, "dent": t.residual_approach,

@@ -348,6 +348,10 @@ def test_lame_form_gives_consistent_youngs(lam, mu):
          ["solver.ksp_type = 'preonly'", "'cholesky'", "'jacobi'"]),
         ({"output": {"fields": ["displacement", "von_mises"]}}, ["output.fields", "'von_mises'",
                                                                  "stress.enabled = true"]),
+        ({"floor": {"model": "elastic", "shape": "sphere"}}, ["floor.shape = 'sphere'", "floor.support = 'free'",
+                                                              "(got 'fixed')"]),
+        ({"floor": {"shape": "sphere"}}, ["floor.model = 'rigid'", "floor.shape = 'sphere' given",
+                                          "floor.model = 'elastic' or 'j2'"]),
     ],
 )
 def test_incompatible_combinations(data, parts):
@@ -364,10 +368,30 @@ def test_incompatible_combinations(data, parts):
         {"output": {"report": True}},
         {"output": {"fields": ["stress", "max_shear"]}, "stress": {"enabled": True}},
         {"gravity": 9.81, "ball": {"drop_height": 0.2}},
+        {"floor": {"model": "j2", "shape": "sphere", "support": "free", "radius": 0.02}},
     ],
 )
 def test_compatible_combinations(data):
     scene_from_dict(data)
+
+
+@pytest.mark.parametrize(("floor", "mass"), [
+    ({}, None),
+    ({"model": "elastic"}, None),
+    ({"model": "elastic", "support": "absorbing"}, None),
+    ({"model": "elastic", "support": "free", "radius": 0.03, "thickness": 0.02, "density": 2700.0},
+     math.pi * 0.03**2 * 0.02 * 2700.0),
+    ({"model": "elastic", "support": "free", "shape": "sphere", "radius": 0.02},
+     4.0 / 3.0 * math.pi * 0.02**3 * 7850.0),
+])
+def test_the_floor_mass_is_that_of_a_floor_free_to_move(floor, mass):
+    """Scene.floor_mass: a free block or sphere (the ball's density where the floor's is not given); None where
+    the floor cannot move as a whole. It enters Hertz through the effective mass (analysis/hertz.py)."""
+    scene = scene_from_dict({"floor": floor})
+    assert scene.floor_mass == (None if mass is None else pytest.approx(mass, rel=1e-15))
+    h = scene.hertz_impact()
+    assert h.floor_mass == scene.floor_mass
+    assert h.floor_radius == (floor["radius"] if floor.get("shape") == "sphere" else None)
 
 
 # ----------------------------------------------------------------------------------------- overrides

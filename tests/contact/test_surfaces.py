@@ -315,3 +315,35 @@ if __name__ == "__main__":
     result = parallel_quantities(MPI.COMM_WORLD, int(sys.argv[2]))
     if MPI.COMM_WORLD.rank == 0:
         Path(sys.argv[1]).write_text(json.dumps(result))
+
+
+def test_a_spherical_floor_gives_the_gap_to_its_curved_top():
+    """floor.shape = "sphere": phi0_i = z_i - (N z)_i, the top's height interpolated under candidate i. For the
+    mirror image of the ball (equal spheres) the ball's contact nodes sit over the floor's: phi0 is twice the
+    gap to the rigid plane z = -R, to round-off; between nodes the chord lies below the circle by its sag."""
+    from impact_fenicsx.geometry.mesh import FloorSphereMeshParameters, Tag, load_mesh
+
+    comm = MPI.COMM_WORLD
+    sphere = FloorSphereMeshParameters(R_BALL, 1.6e-4, 1e-3, 1.3e-3, 1.7e-3, TOP)
+    ball, _, ball_tags, _ = load_mesh(sphere.ball, comm)
+    ball.topology.create_connectivity(1, 0)
+    f2v = ball.topology.connectivity(1, 0)
+    verts = np.unique(np.concatenate([f2v.links(f) for f in ball_tags.find(Tag.CONTACT)]))
+    xz = np.concatenate(comm.allgather(ball.geometry.x[verts, :2]))
+    xz = xz[np.unique(np.round(xz, 12), axis=0, return_index=True)[1]]  # each vertex once (shared ones twice)
+    r, z = xz[:, 0].copy(), xz[:, 1].copy()
+    msh, _, tags, _ = load_floor_mesh(sphere, comm)
+    V = forms.vector_space(msh, 1)
+    floor = FloorSurface(V, tags, r)
+    assert not floor.flat and floor.top == pytest.approx(TOP, abs=1e-15)
+    np.testing.assert_allclose(floor.initial_gaps(r, z), RigidPlane(TOP).initial_gaps(r, z) * 2.0, rtol=0,
+                               atol=1e-15 * R_BALL)
+    # between the nodes: the P1 chord, the mean of its ends' heights, under the circle z = TOP - R + sqrt(R^2 -
+    # r^2) by its sag (about h^2 / (8 R), 0.27 um here: seen, not rounded away)
+    mid = 0.5 * (r[1:] + r[:-1])
+    between = FloorSurface(V, tags, mid)
+    np.testing.assert_allclose(between.top_under, -2.0 * R_BALL - 0.5 * (z[1:] + z[:-1]), rtol=0,
+                               atol=1e-13 * R_BALL)
+    sag = TOP - R_BALL + np.sqrt(R_BALL**2 - mid**2) - between.top_under
+    h = np.hypot(np.diff(r), np.diff(z))
+    np.testing.assert_allclose(sag, h**2 / (8.0 * R_BALL), rtol=0.05)

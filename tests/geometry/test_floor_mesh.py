@@ -162,3 +162,43 @@ def test_the_ball_keeps_its_cache_keys():
     expect = hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:20]
     assert p.key() == expect
     assert mesh_path(p).name == f"ball-{expect}.msh"
+
+
+def test_a_spherical_floor_is_the_ball_mirrored_node_for_node(cache):
+    """floor.shape = "sphere": the ball's half disk (the same parameters) mirrored about z = top, so that the
+    two meshes of equal balls are mirror images (x, -2R - z) to round-off; the contact arc is the floor's top
+    face, the rest of the circle its free surface; the area is that of the ball's mesh; facet normals stay
+    outward (divergence theorem: int (x - c) . n ds = 2 A)."""
+    import ufl
+    from dolfinx import fem
+
+    from impact_fenicsx.geometry.mesh import FloorSphereMeshParameters, Tag, load_mesh
+
+    comm = MPI.COMM_WORLD
+    sphere = FloorSphereMeshParameters(R_BALL, 1.6e-4, 1e-3, 1.3e-3, 1.7e-3, -R_BALL)
+    ball_msh, _, ball_tags, _ = load_mesh(sphere.ball, comm, cache)
+    msh, _, tags, _ = load_floor_mesh(sphere, comm, cache)
+    assert mesh_path(sphere, cache).name.startswith("floorsphere-")
+
+    def nodes(m, mirror):
+        x = np.concatenate(comm.allgather(m.geometry.x[: m.geometry.index_map().size_local, :2]))
+        if mirror:
+            x = np.c_[x[:, 0], -2.0 * R_BALL - x[:, 1]]
+        return x[np.lexsort((np.round(x[:, 1], 12), np.round(x[:, 0], 12)))]
+
+    assert np.abs(nodes(msh, False) - nodes(ball_msh, True)).max() < 1e-15 * R_BALL
+    count = {t: comm.allreduce(len(tags.find(int(t)))) for t in FloorTag}
+    ball_count = {t: comm.allreduce(len(ball_tags.find(int(t)))) for t in Tag}
+    assert (count[FloorTag.TOP], count[FloorTag.SURFACE], count[FloorTag.AXIS]) == (
+        ball_count[Tag.CONTACT], ball_count[Tag.SURFACE], ball_count[Tag.AXIS])
+    assert count[FloorTag.BOTTOM] == count[FloorTag.OUTER] == 0
+
+    def area(m):
+        return comm.allreduce(fem.assemble_scalar(fem.form(1.0 * ufl.dx(domain=m))))
+
+    a = area(msh)
+    assert a == pytest.approx(area(ball_msh), rel=1e-13) and 0.995 * np.pi * R_BALL**2 / 2 < a < np.pi * R_BALL**2 / 2
+    x, n = ufl.SpatialCoordinate(msh), ufl.FacetNormal(msh)
+    centre = ufl.as_vector((0.0, -2.0 * R_BALL))
+    flux = comm.allreduce(fem.assemble_scalar(fem.form(ufl.dot(x - centre, n) * ufl.ds(domain=msh))))
+    assert flux == pytest.approx(2.0 * a, rel=1e-12)

@@ -104,6 +104,47 @@ def test_a_free_block_enters_hertz_through_the_effective_mass():
         assert abs(free_err - err_fixed) < 0.01, (key, free_err, err_fixed)
 
 
+SPHERE = [*ELASTIC, "floor.shape=sphere", "floor.support=free"]
+
+
+def test_two_equal_balls_head_on_are_the_ball_on_the_rigid_plane():
+    """By symmetry the mid-plane of two equal balls is a rigid frictionless plane (docs/floor.md). Shown with
+    the model: the ball at 4 m/s on an equal ball at rest (a Galilean shift of +-2 m/s) gives the rigid-floor run
+    at 2 m/s: the spherical floor's mesh is the ball's mirrored, so the discrete problems are the same; measured
+    to 4e-14 (1e-9 asked). The approach of the two centres is twice the one ball's; the relative restitution is
+    the rigid floor's restitution; Hertz of the pair (R/2, m/2, E*/2, 4 m/s) is that of the rigid plane."""
+    rigid, _, _ = _run([])
+    pair, _, _ = _run([*SPHERE, "floor.radius=0.01", "ball.speed=4"])
+    for key in ("contact_time", "max_contact_force", "max_contact_radius", "max_contact_force_time"):
+        assert pair[key] == pytest.approx(rigid[key], rel=1e-9, abs=0), key
+        if key in rigid["hertz"]:
+            assert pair["hertz"][key] == pytest.approx(rigid["hertz"][key], rel=1e-12, abs=0), key
+    assert pair["max_indentation"] == pytest.approx(2.0 * rigid["max_indentation"], rel=1e-9, abs=0)
+    assert pair["restitution_relative"] == pytest.approx(rigid["restitution"], rel=1e-9, abs=0)
+    # the 1-D collision of equal masses: the first ball stops, the second leaves at 4 m/s (less the vibration)
+    assert abs(pair["rebound_speed"]) < 1e-3 and pair["floor_velocity"] == pytest.approx(-4.0, rel=1e-3)
+
+
+def test_a_ball_on_a_larger_free_ball_against_hertz_and_momentum():
+    """R_f = 2 R (8 times the mass): Hertz with 1/R* = 1/R + 1/R_f, m* = m M / (m + M), E*/2; the coarse mesh
+    keeps its rigid-floor error pattern against it (measured: contact time -1.87 %, force +2.52 %, radius
+    +2.07 %; on the rigid plane -1.87 %, +1.00 %). The speeds are the 1-D elastic collision's: the ball back
+    at 7/9 v0, the floor away at 2/9 v0."""
+    s, _, _ = _run([*SPHERE, "floor.radius=0.02"])
+    m = 4.0 / 3.0 * np.pi * 0.01**3 * 7850.0
+    from impact_fenicsx.analysis.hertz import HertzCollision, combined_modulus, lame_to_young_poisson
+
+    e, nu = lame_to_young_poisson(121e9, 80.8e9)
+    ref = HertzCollision(0.01 * 0.02 / 0.03, m * 8.0 * m / (9.0 * m), combined_modulus(e, nu, e, nu), 2.0)
+    for key, value in ref.as_dict().items():
+        assert s["hertz"][key] == pytest.approx(value, rel=1e-12, abs=0), key
+    for key, tol in (("contact_time", 0.03), ("max_contact_force", 0.04), ("max_contact_radius", 0.04)):
+        assert s[key] == pytest.approx(ref.as_dict()[key], rel=tol), key
+    assert s["rebound_speed"] == pytest.approx(7.0 / 9.0 * 2.0, rel=0, abs=2e-3)
+    assert s["floor_velocity"] == pytest.approx(-2.0 / 9.0 * 2.0, rel=0, abs=2e-3)
+    assert 0.999 < s["restitution_relative"] <= 1.0
+
+
 @pytest.mark.parametrize("floor", [ELASTIC, [*ELASTIC, "floor.support=absorbing"]], ids=["fixed", "absorbing"])
 def test_newton_and_the_precomputed_step_agree(floor):
     """The same two-body equations by the precomputed responses and by the Newton step in the gap unknowns."""
