@@ -889,7 +889,10 @@ def comparison_rows(run: RunData) -> list[tuple[str, str, str, str]]:
          _fmt(hz.get("max_contact_radius"), "mm", 1e3), "0.7 mm (eq. 1.62)"),
         ("max indentation", _fmt(s.get("max_indentation"), "um", US),
          _fmt(hz.get("max_indentation"), "um", US), ""),
-        ("restitution", _fmt(s.get("restitution"), digits=6), "1", ""),
+        ("restitution", _fmt(s.get("restitution"), digits=6), "1" if run.floor_mass is None else
+         _fmt(_ball_restitution(run, 1.0), digits=6), ""),
+        *([("restitution, relative speeds", _fmt(s.get("restitution_relative"), digits=6), "1", "")]
+          if run.floor_mass is not None else []),
         ("initial energy", _fmt(s.get("energy_initial"), "J"),
          _fmt(0.5 * run.impact.mass * run.impact.speed**2 if run.impact else None, "J"), "0.068 J"),
     ]
@@ -951,7 +954,12 @@ def floor_rows(run: RunData) -> list[tuple[str, str, str, str]]:
         return f" ({x / e0:.3g} E0)" if e0 > 0 and x is not None else ""
 
     ef = s["floor_energy_final"]
-    rows = [("floor energy left (kinetic + elastic)", _fmt(ef, "J") + frac(ef), "0 (quasi-static)", "rigid floor")]
+    if run.floor_mass is None:
+        expected = "0 (quasi-static)"
+    else:  # the floor's share of the energy in the 1-D elastic collision of the two masses
+        m, M, v = run.mass, run.floor_mass, run.speed
+        expected = _fmt(0.5 * M * (2.0 * m * v / (m + M)) ** 2, "J") + " (elastic collision)"
+    rows = [("floor energy left (kinetic + elastic)", _fmt(ef, "J") + frac(ef), expected, "rigid floor")]
     if s.get("floor_energy_absorbed") is not None:
         ea = s["floor_energy_absorbed"]
         rows.append(("floor energy absorbed (dashpots)", _fmt(ea, "J") + frac(ea), "", ""))
@@ -964,6 +972,13 @@ def floor_rows(run: RunData) -> list[tuple[str, str, str, str]]:
 
 
 PLASTIC_HEADER = ("quantity", "simulation", "Thornton 1997", "Hertz / Johnson (elastic)")
+
+
+def _ball_restitution(run: RunData, relative: float) -> float:
+    """The ball's own restitution (rebound over impact speed) for a free floor of mass M, from the relative
+    one e and momentum: (e M - m) / (m + M)."""
+    m, M = run.mass, run.floor_mass
+    return (relative * M - m) / (m + M)
 
 
 def plastic_work(run: RunData) -> float | None:
@@ -992,7 +1007,7 @@ def plasticity_rows(run: RunData) -> list[tuple[str, str, str, str]]:
     th_hist = th.time_history()
     e0 = float(s.get("energy_initial") or 0.0)
     wp = plastic_work(run)
-    e = s.get("restitution")
+    e = s.get("restitution") if run.floor_mass is None else s.get("restitution_relative")  # Thornton's: relative
     dent = permanent_approach(run)
     vib = s.get("permanent_dent_vibration")
     dent_txt = _fmt(dent, "um", US) + (f" +- {vib * US:.2g}" if dent is not None and vib is not None else "")
@@ -1188,8 +1203,10 @@ def _header(run: RunData) -> tuple[str, list[str]]:
                      f"{run.viscosity:g} Pa s.")
     if run.floor is not None:
         fl = run.floor
-        lines.append(f"Floor: {fl.get('model')} cylinder, {float(fl.get('thickness', 0)) * 1e3:g} mm thick, radius "
-                     f"{float(fl.get('radius', 0)) * 1e3:g} mm, support {fl.get('support')}, E = "
+        shape = (f"sphere, radius {float(fl.get('radius', 0)) * 1e3:g} mm" if fl.get("shape") == "sphere" else
+                 f"cylinder, {float(fl.get('thickness', 0)) * 1e3:g} mm thick, radius "
+                 f"{float(fl.get('radius', 0)) * 1e3:g} mm")
+        lines.append(f"Floor: {fl.get('model')} {shape}, support {fl.get('support')}, E = "
                      f"{run.floor_youngs / 1e9:.4g} GPa, nu = {run.floor_nu:.4g}; Hertz and Thornton with the "
                      f"combined modulus E* = {run.e_star / 1e9:.4g} GPa.")
     if run.stress is not None:

@@ -440,6 +440,11 @@ RULES = (
                                + ([f"floor.shape = {fmt(v['floor.shape'])}"] if v["floor.shape"] != "cylinder"
                                   else []))
                    + " given: set floor.model = 'elastic' or 'j2'"),
+    Rule(("ball.impacts", "floor.support"),
+         lambda v: v["ball.impacts"] > 1 and v["floor.model"] != "rigid" and v["floor.support"] == "free",
+         lambda v: f"ball.impacts = {v['ball.impacts']} relaunches the ball at the same spot, but floor.support = "
+                   "'free' lets the floor fly off after the first impact: use ball.impacts = 1, or a floor that "
+                   "stays ('fixed' or 'absorbing')"),
     Rule(("floor.shape", "floor.support"),
          lambda v: v["floor.shape"] == "sphere" and v["floor.model"] != "rigid" and v["floor.support"] != "free",
          lambda v: "floor.shape = 'sphere' is a second ball, which moves as a whole: it needs floor.support = 'free' "

@@ -367,6 +367,30 @@ def test_block_report_shows_the_floor(block_run):
 
 
 @pytest.mark.subprocess
+def test_two_balls_report_the_relative_restitution_and_the_collision(tmp_path):
+    """floor.shape = "sphere", the ball at 4 m/s on an equal ball at rest: the header names the sphere; Hertz
+    is the rigid plane's at 2 m/s (R/2, m/2, E*/2, 4 m/s); the ball's own restitution is set beside 0 (equal
+    masses: it stops), the relative one beside 1, and the floor keeps the whole energy as the 1-D elastic
+    collision of equal masses says."""
+    out = tmp_path / "two"
+    proc = run_python(["run.py", "scenes/coarse.toml", "--out", str(out), "--set", "ball.speed=4", "--set",
+                       "floor.model=elastic", "--set", "floor.shape=sphere", "--set", "floor.support=free", "--set",
+                       "floor.radius=0.01", *COARSE], timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    md = (out / "report.md").read_text()
+    assert "Floor: elastic sphere, radius 10 mm, support free" in md
+    table = _numbers_table(md)
+    summary = json.loads((out / "summary.json").read_text())
+    assert _value(table["contact time"][1]) == pytest.approx(45.59e-6, abs=0.01e-6)  # the rigid plane's, 2 m/s
+    assert float(table["restitution"][1]) == 0.0
+    assert float(table["restitution, relative speeds"][0]) == pytest.approx(summary["restitution_relative"],
+                                                                           rel=1e-5)
+    assert float(table["restitution, relative speeds"][1]) == 1.0
+    e0 = 0.5 * (4.0 / 3.0 * math.pi * 0.01**3 * 7850.0) * 4.0**2
+    assert _value(table["floor energy left (kinetic + elastic)"][1]) == pytest.approx(e0, rel=5e-4)
+
+
+@pytest.mark.subprocess
 def test_elastic_ball_denting_a_j2_floor(tmp_path):
     """The issue's soft floor (aluminium-like: E 70 GPa, nu 0.33, Y 300 MPa) under the elastic thesis ball:
     Thornton with the combined modulus and the floor's yield strength, the dent the floor's."""

@@ -352,6 +352,8 @@ def test_lame_form_gives_consistent_youngs(lam, mu):
                                                               "(got 'fixed')"]),
         ({"floor": {"shape": "sphere"}}, ["floor.model = 'rigid'", "floor.shape = 'sphere' given",
                                           "floor.model = 'elastic' or 'j2'"]),
+        ({"ball": {"impacts": 3}, "floor": {"model": "elastic", "support": "free"}},
+         ["ball.impacts = 3", "floor.support = 'free'", "ball.impacts = 1"]),
     ],
 )
 def test_incompatible_combinations(data, parts):
