@@ -119,6 +119,14 @@ def plan_run(scene) -> RunPlan:
             f"refine radius {refine:.3g} m would make about {cells:.2e} triangles on the ball of radius "
             f"{b.radius:g} m (limit {MAX_CELLS:.0e}): raise mesh.size_contact or mesh.size_far, or give a smaller "
             "mesh.refine_radius")
+    if scene.floor.deformable and scene.floor.shape == "sphere":  # meshed as the ball is (geometry/mesh.py)
+        r_f = scene.floor.radius
+        cells = estimated_cells(r_f, scene.mesh.size_contact, scene.mesh.size_far, min(refine, r_f / 2))
+        if cells > MAX_CELLS:
+            raise ValueError(
+                f"floor.radius = {r_f:g} m with mesh.size_contact = {scene.mesh.size_contact:g} m and "
+                f"mesh.size_far = {scene.mesh.size_far:g} m would make about {cells:.2e} triangles on the spherical "
+                f"floor (limit {MAX_CELLS:.0e}): raise mesh.size_far or give a smaller floor.radius")
     cfl_step = scene.mesh.size_contact / b.wave_speed
     dt = scene.time_step
     if hertz is not None:
