@@ -299,7 +299,8 @@ class ImpactSimulation:
             if self._force_scale is not None:
                 np.multiply(st.lam, self._force_scale, out=forces)
 
-            indentation = st.cm_start - self._cm_position()
+            u_cm = ball.mean_vertical_displacement()
+            indentation = st.cm_start - self._cm_position(u_cm)
             st.max_indentation = max(st.max_indentation, indentation)
             if force > 0.0:
                 st.last_positive = (t - h, st.prev_force, t, force)
@@ -322,7 +323,7 @@ class ImpactSimulation:
                 # over the free flight after separation (the ball's vibration averages out); a free floor's
                 # top on the axis likewise over its own centre of mass
                 u_floor = self._floor_pole_displacement()
-                dent = (st.g[0] - phi0_pole + u_floor) - ball.mean_vertical_displacement()
+                dent = (st.g[0] - phi0_pole + u_floor) - u_cm
                 st.dent_sum += dent * h
                 st.dent_sq += dent * dent * h
                 st.dent_time += h
@@ -390,11 +391,12 @@ class ImpactSimulation:
         st.max_force = st.max_force_time = st.max_radius = st.max_indentation = 0.0
         st.dent_sum = st.dent_sq = st.dent_time = st.floor_dent_sum = 0.0
 
-    def _cm_position(self) -> float:
-        """The ball's centre-of-mass displacement along z (m), relative to the floor's when the floor moves as a
-        whole (support "free"): the indentation is the approach of the two centres of mass since the impact
-        began (for a clamped or absorbing floor, the ball's own: the floor's far field stays)."""
-        u = self.ball.mean_vertical_displacement()
+    def _cm_position(self, u_ball: float | None = None) -> float:
+        """The ball's centre-of-mass displacement along z (m; `u_ball` if already computed), relative to the
+        floor's when the floor moves as a whole (support "free"): the indentation is the approach of the two
+        centres of mass since the impact began (for a clamped or absorbing floor, the ball's own: the floor's
+        far field stays). Collective."""
+        u = self.ball.mean_vertical_displacement() if u_ball is None else u_ball
         if self.floor is not None and self.scene.floor.support == "free":
             u -= self.floor.mean_vertical_displacement()
         return u
