@@ -157,7 +157,11 @@ def ledger_closes(tol: float = 1e-8) -> Check:
     def check(o: Outcome):
         ledger = np.abs(o.history["ledger_residual"]).max()
         plastic = o.summary.get("energy_plastic", 0.0)
-        return [(ledger < tol, f"ledger residual {ledger:.1e}"), (plastic >= 0.0, f"plastic work {plastic:.3g} J")]
+        rows = [(ledger < tol, f"ledger residual {ledger:.1e}"), (plastic >= 0.0, f"plastic work {plastic:.3g} J")]
+        floor = o.summary.get("floor_plastic_dissipation")
+        if floor is not None:  # a j2 floor's
+            rows.append((floor >= 0.0, f"floor plastic work {floor:.3g} J"))
+        return rows
 
     return check
 
@@ -166,6 +170,16 @@ def restitution_between(lo: float, hi: float) -> Check:
     def check(o: Outcome):
         e = o.summary["restitution"]
         return [(e is not None and lo < e < hi, f"COR {e:.4f}" if e is not None else "no rebound")]
+
+    return check
+
+
+def relative_restitution_between(lo: float, hi: float) -> Check:
+    """Newton's restitution of the relative speeds (a floor that moves: summary restitution_relative)."""
+
+    def check(o: Outcome):
+        e = o.summary.get("restitution_relative")
+        return [(e is not None and lo < e <= hi, f"relative COR {e:.5f}" if e is not None else "no rebound")]
 
     return check
 
@@ -243,6 +257,7 @@ def _ladder() -> list[Case]:
     return cases
 
 
+ELASTIC_FLOOR = ("floor.model=elastic",)
 CASES: list[Case] = [
     *_ladder(),
     Case("drop_40um", "drop_40um", (), "thesis scheme, 40 um, 4 h/c_L", checks=(hertz_time(),), quick=False),
@@ -312,6 +327,24 @@ CASES: list[Case] = [
          checks=(ledger_closes(), shakes_down), quick=False),
     Case("plastic-newton-max_it", "plastic", ("newton.max_it=1",), "Newton max_it = 1", "SolverError",
          "did not converge"),
+    # deformable floors (issue 13) at their extremes
+    Case("floor-stiff", "drop", (*ELASTIC_FLOOR, "floor.youngs_modulus=210e12", "floor.poisson_ratio=0.3"),
+         "floor 1000 times stiffer than the ball", checks=(hertz_time(), ledger_closes())),
+    Case("floor-soft", "drop", (*ELASTIC_FLOOR, "floor.youngs_modulus=1e9", "floor.poisson_ratio=0.45",
+                                "floor.density=1200"), "soft floor, E = 1 GPa, nu = 0.45 (polymer-like)",
+         checks=(ledger_closes(),), quick=False),
+    Case("floor-free-light", "drop", (*ELASTIC_FLOOR, "floor.support=free", "floor.thickness=0.01",
+                                      "floor.radius=0.01"), "free block lighter than the ball",
+         checks=(hertz_time(), ledger_closes(), relative_restitution_between(0.999, 1.0))),
+    Case("floor-two-balls", "drop", (*ELASTIC_FLOOR, "floor.shape=sphere", "floor.support=free",
+                                     "floor.radius=0.01", "ball.speed=4"), "two equal balls head-on, 4 m/s",
+         checks=(hertz_time(), ledger_closes(), relative_restitution_between(0.999, 1.0))),
+    Case("floor-absorbing", "drop", (*ELASTIC_FLOOR, "floor.support=absorbing", "floor.thickness=0.05",
+                                     "floor.radius=0.05"), "absorbing 5 cm block (half-space)",
+         checks=(hertz_time(), ledger_closes()), quick=False),
+    Case("floor-j2-soft", "drop", ("floor.model=j2", "floor.youngs_modulus=70e9", "floor.poisson_ratio=0.33",
+                                   "floor.density=2700", "floor.yield_strength=300e6"),
+         "aluminium-like j2 floor, Y = 300 MPa", checks=(ledger_closes(),), quick=False),
 ]
 
 
