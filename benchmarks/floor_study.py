@@ -26,7 +26,6 @@ Tables to benchmarks/out/floor_study/study.md (docs/floor.md quotes them).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import subprocess
@@ -41,6 +40,7 @@ if str(REPO) not in sys.path:
 from impact_fenicsx.analysis.hertz import HertzImpact, equal_spheres_head_on  # noqa: E402
 from impact_fenicsx.analysis.hunter import HunterImpact  # noqa: E402
 from impact_fenicsx.analysis.zener import ZenerImpact  # noqa: E402
+from impact_fenicsx.sweep.table import read_numbers  # noqa: E402
 
 OUT = REPO / "benchmarks" / "out" / "floor_study"
 BLOCK = REPO / "scenes" / "block.toml"
@@ -84,22 +84,8 @@ def run_part(name: str, ranks: int, force: bool = False) -> float:
 
 
 def read(name: str) -> list[dict]:
-    path = OUT / name / "sweep.csv"
-    if not path.exists():
-        return []
-    with open(path, encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
-    out = []
-    for r in rows:
-        d = {}
-        for k, v in r.items():
-            try:
-                d[k] = float(v)
-            except (TypeError, ValueError):
-                d[k] = v
-        if d.get("status") == "done":
-            out.append(d)
-    return out
+    """The finished cases of a part's sweep.csv, numbers as floats."""
+    return [r for r in read_numbers(OUT / name / "sweep.csv") if r.get("status") == "done"]
 
 
 def pct(x, ref) -> str:

@@ -23,7 +23,6 @@ benchmarks/out/plastic_study/study.md (docs/plasticity.md quotes them) and study
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import os
@@ -39,6 +38,7 @@ if str(REPO) not in sys.path:
 from impact_fenicsx.analysis import thornton  # noqa: E402
 from impact_fenicsx.analysis.hertz import HertzImpact, effective_modulus  # noqa: E402
 from impact_fenicsx.config.scene import load_scene  # noqa: E402
+from impact_fenicsx.sweep.table import read_numbers  # noqa: E402
 
 SCENE = REPO / "scenes" / "plastic.toml"
 OUT = REPO / "benchmarks" / "out" / "plastic_study"
@@ -72,21 +72,7 @@ def run_part(name: str, ranks: int, force: bool = False) -> float:
 
 def read(name: str) -> list[dict]:
     """sweep.csv of a part as dicts of floats (where they parse)."""
-    path = OUT / name / "sweep.csv"
-    if not path.exists():
-        return []
-    with open(path, encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
-    out = []
-    for r in rows:
-        d = {}
-        for k, v in r.items():
-            try:
-                d[k] = float(v)
-            except (TypeError, ValueError):
-                d[k] = v
-        out.append(d)
-    return out
+    return read_numbers(OUT / name / "sweep.csv")
 
 
 def richardson(h: list[float], q: list[float]) -> tuple[float, float]:

@@ -85,3 +85,48 @@ def run_python(args: list[str], ranks: int = 1, timeout: float = 600, cwd: Path 
     full_env = clean_env()
     full_env.update(env or {})
     return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=timeout, env=full_env)
+
+
+def summary_differences(a: dict, b: dict, rel: float, ignored=frozenset()) -> list[str]:
+    """The keys (nested dicts included) where two summaries differ: floats beyond `rel` relative, anything
+    else at all; keys in `ignored` (wall times and the like) are skipped. [] when they agree."""
+    bad = []
+    for key, va in a.items():
+        if key in ignored:
+            continue
+        vb = b[key]
+        if isinstance(va, float) and isinstance(vb, float):
+            if abs(va - vb) > rel * max(abs(va), abs(vb)):
+                bad.append(f"{key}: {va!r} != {vb!r}")
+        elif isinstance(va, dict):
+            bad += summary_differences(va, vb, rel, ignored)
+        elif va != vb:
+            bad.append(f"{key}: {va!r} != {vb!r}")
+    return bad
+
+
+def resumed_summary(scene, folder: Path, at_step: int) -> dict:
+    """The summary of `scene` stopped at step `at_step`, checkpointed into `folder` and finished by a new
+    simulation resumed from there (run/checkpoint.py), in this process. Collective."""
+    from mpi4py import MPI
+
+    from impact_fenicsx.run.checkpoint import load_checkpoint, save_checkpoint
+    from impact_fenicsx.run.simulation import ImpactSimulation
+
+    sim = ImpactSimulation(scene, MPI.COMM_WORLD)
+    try:
+        for rep in sim.steps():
+            if rep.step == at_step:
+                save_checkpoint(sim, folder)
+                break
+    finally:
+        sim.destroy()
+    sim = ImpactSimulation(scene, MPI.COMM_WORLD)
+    try:
+        load_checkpoint(sim, folder)
+        for _ in sim.steps():
+            pass
+        return sim.summary()
+    finally:
+        sim.destroy()
+

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import REPO, clean_env, run_python
+from conftest import REPO, clean_env, run_python, summary_differences
 
 COARSE = str(REPO / "scenes" / "coarse.toml")
 # the thesis scheme at a small step: about 17 000 steps, several seconds, so that a signal lands mid-run
@@ -21,19 +21,7 @@ IGNORED = {"wall_time", "lcp_wall_time", "phase_wall_times", "mesh_generated", "
 
 
 def _numbers_equal(a: dict, b: dict, rel: float = 1e-12) -> list[str]:
-    bad = []
-    for key, va in a.items():
-        if key in IGNORED:
-            continue
-        vb = b[key]
-        if isinstance(va, float) and isinstance(vb, float):
-            if abs(va - vb) > rel * max(abs(va), abs(vb)):
-                bad.append(f"{key}: {va!r} != {vb!r}")
-        elif isinstance(va, dict):
-            bad += _numbers_equal(va, vb, rel)
-        elif va != vb:
-            bad.append(f"{key}: {va!r} != {vb!r}")
-    return bad
+    return summary_differences(a, b, rel, IGNORED)
 
 
 def _start(args: list[str], ranks: int) -> subprocess.Popen:

@@ -208,3 +208,19 @@ def read_table(path: Path) -> tuple[list[str], list[dict[str, str]]]:
         reader = csv.DictReader(fh)
         rows = list(reader)
         return list(reader.fieldnames or []), rows
+
+
+def read_numbers(path: Path) -> list[dict[str, Any]]:
+    """sweep.csv back as rows with every cell that parses as a number a float (the rest strings); [] when the
+    file is not there (a sweep not run yet). For post-processing (benchmarks/floor_study.py, plastic_study.py)."""
+    if not Path(path).exists():
+        return []
+
+    def value(text: str) -> Any:
+        try:
+            return float(text)
+        except (TypeError, ValueError):
+            return text
+
+    return [{k: value(v) for k, v in row.items()} for row in read_table(path)[1]]
+

@@ -13,7 +13,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import REPO, run_python
+from conftest import REPO, resumed_summary, run_python
 from mpi4py import MPI
 
 from impact_fenicsx.config.scene import load_scene
@@ -186,26 +186,8 @@ def test_two_ranks_give_the_one_rank_floor_impact(tmp_path):
 
 
 def test_a_resumed_floor_run_equals_the_uninterrupted_one(tmp_path):
-    from impact_fenicsx.run.checkpoint import load_checkpoint, save_checkpoint
-
-    scene = load_scene(COARSE, ALUMINIUM)
     full, _, _ = _run(ALUMINIUM)
-    sim = ImpactSimulation(scene, MPI.COMM_WORLD)
-    try:
-        for rep in sim.steps():
-            if rep.step == 60:
-                save_checkpoint(sim, tmp_path)
-                break
-    finally:
-        sim.destroy()
-    sim = ImpactSimulation(scene, MPI.COMM_WORLD)
-    try:
-        load_checkpoint(sim, tmp_path)
-        for _ in sim.steps():
-            pass
-        resumed = sim.summary()
-    finally:
-        sim.destroy()
+    resumed = resumed_summary(load_scene(COARSE, ALUMINIUM), tmp_path, 60)
     for key in ("contact_time", "max_contact_force", "restitution", "floor_permanent_dent",
                 "floor_plastic_dissipation", "floor_energy_final", "nsteps"):
         assert resumed[key] == pytest.approx(full[key], rel=1e-12, abs=0), key

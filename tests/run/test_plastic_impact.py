@@ -13,7 +13,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import REPO, run_python
+from conftest import REPO, resumed_summary, run_python
 from mpi4py import MPI
 
 from impact_fenicsx.analysis import hertz, thornton
@@ -161,26 +161,8 @@ def test_two_ranks_give_the_one_rank_plastic_impact(tmp_path):
 
 def test_a_resumed_plastic_run_equals_the_uninterrupted_one(tmp_path):
     """Checkpoint at step 80 (mid-impact: the plastic zone is growing), a new simulation resumes from it."""
-    from impact_fenicsx.run.checkpoint import load_checkpoint, save_checkpoint
-
-    scene = load_scene(COARSE, J2)
     full, _, _ = _run(J2)
-    sim = ImpactSimulation(scene, MPI.COMM_WORLD)
-    try:
-        for rep in sim.steps():
-            if rep.step == 80:
-                save_checkpoint(sim, tmp_path)
-                break
-    finally:
-        sim.destroy()
-    sim = ImpactSimulation(scene, MPI.COMM_WORLD)
-    try:
-        load_checkpoint(sim, tmp_path)
-        for _ in sim.steps():
-            pass
-        resumed = sim.summary()
-    finally:
-        sim.destroy()
+    resumed = resumed_summary(load_scene(COARSE, J2), tmp_path, 80)
     for key in ("contact_time", "max_contact_force", "restitution", "permanent_dent", "plastic_dissipation",
                 "max_plastic_strain", "energy_final", "nsteps"):
         assert resumed[key] == pytest.approx(full[key], rel=1e-12, abs=0), key

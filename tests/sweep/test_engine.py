@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO, clean_env, run_python
+from conftest import REPO, clean_env, run_python, summary_differences
 
 from impact_fenicsx.sweep.cases import build_cases, parse_vary
 from impact_fenicsx.sweep.engine import plan_actions, resume_command
@@ -45,20 +45,7 @@ def _results(row: dict[str, str]) -> dict[str, str]:
 
 
 def _numbers_equal(a: dict, b: dict, rel: float) -> list[str]:
-    """Differences between two summaries beyond `rel` (timing keys left out)."""
-    bad = []
-    for key, va in a.items():
-        if key in TIMING | {"phase_wall_times", "peak_memory_mb", "resumed"}:
-            continue
-        vb = b[key]
-        if isinstance(va, float) and isinstance(vb, float):
-            if abs(va - vb) > rel * max(abs(va), abs(vb)):
-                bad.append(f"{key}: {va!r} != {vb!r}")
-        elif isinstance(va, dict):
-            bad += _numbers_equal(va, vb, rel)
-        elif va != vb:
-            bad.append(f"{key}: {va!r} != {vb!r}")
-    return bad
+    return summary_differences(a, b, rel, TIMING | {"phase_wall_times", "peak_memory_mb", "resumed"})
 
 
 @pytest.mark.subprocess

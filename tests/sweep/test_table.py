@@ -7,7 +7,14 @@ import json
 from conftest import REPO
 
 from impact_fenicsx.sweep.cases import build_cases, parse_vary
-from impact_fenicsx.sweep.table import collect_rows, read_case, read_table, write_case_record, write_tables
+from impact_fenicsx.sweep.table import (
+    collect_rows,
+    read_case,
+    read_numbers,
+    read_table,
+    write_case_record,
+    write_tables,
+)
 
 COARSE = REPO / "scenes" / "coarse.toml"
 
@@ -64,6 +71,11 @@ def test_columns_and_rows_as_issue_12_gives_them(tmp_path):
     assert "## Failed cases" in md and "edge of the candidate set" in md
     assert "`speed=1_radius=0.005`: under-resolved" in md  # the runs' warnings
     assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary files left
+    # read back for post-processing: numbers as floats, the rest as text; nothing to read before a sweep ran
+    numbers = read_numbers(tmp_path / "sweep.csv")
+    assert numbers[0]["contact_time"] == 4.47e-5 and numbers[0]["ball.speed"] == 1.0 and numbers[0]["nsteps"] == 221
+    assert numbers[0]["case"] == "speed=1_radius=0.005" and numbers[1]["contact_time"] == ""
+    assert read_numbers(tmp_path / "nothing" / "sweep.csv") == []
 
 
 def test_live_status_and_a_scalar_only_some_cases_have(tmp_path):
