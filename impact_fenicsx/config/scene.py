@@ -48,6 +48,7 @@ __all__ = [
     "BallConfig",
     "ContactConfig",
     "FloorConfig",
+    "GeometryConfig",
     "MeshConfig",
     "NewtonConfig",
     "OutputConfig",
@@ -150,6 +151,26 @@ class FloorConfig:
     @property
     def deformable(self) -> bool:
         return self.model != "rigid"
+
+
+KINEMATICS = ("auto", "axisymmetric", "3d")
+SYMMETRIES = ("auto", "none", "half", "quarter")
+#: copies of the modelled part that make the whole ball (the mirror images about the symmetry planes)
+SYMMETRY_COPIES = {"none": 1, "half": 2, "quarter": 4}
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    """[geometry]: which model of the ball: the axisymmetric meridian plane or 3D, and which 3D symmetry.
+
+    kinematics "auto" takes the axisymmetric model for a normal impact of a ball of revolution on an
+    axisymmetric floor with no spin (every scene today), and 3D otherwise. symmetry "auto" takes the smallest
+    3D model the motion allows: "quarter" (the planes x = 0 and y = 0) for a normal impact, "half" (the plane
+    y = 0: motion in the x-z plane, spin about y) for an oblique one. See `Scene.kinematics`, `Scene.symmetry`.
+    """
+
+    kinematics: str = key(STR, "auto", choices=KINEMATICS)
+    symmetry: str = key(STR, "auto", choices=SYMMETRIES)
 
 
 @dataclass(frozen=True)
@@ -275,6 +296,7 @@ class Scene:
     gravity: float = key(FLOAT, 0.0, ge=0.0, le=1000.0)  # m/s^2, body force -rho g e_z; 0 = off
     ball: BallConfig = section()
     floor: FloorConfig = section()
+    geometry: GeometryConfig = section()
     mesh: MeshConfig = section()
     time: TimeConfig = section()
     viscosity: ViscosityConfig = section()
@@ -297,6 +319,27 @@ class Scene:
     def wave_speed(self) -> float:
         """Longitudinal wave speed c_L of the ball, m/s."""
         return self.ball.wave_speed
+
+    @property
+    def kinematics(self) -> str:
+        """The model run: "axisymmetric" or "3d" (geometry.kinematics, "auto" resolved; `kinematics_reason`)."""
+        return resolve_kinematics(self)[0]
+
+    @property
+    def kinematics_reason(self) -> str:
+        """Why `kinematics` was chosen, in words (printed by the run)."""
+        return resolve_kinematics(self)[1]
+
+    @property
+    def symmetry(self) -> str | None:
+        """The 3D model's symmetry, "none", "half" or "quarter" ("auto" resolved); None for the axisymmetric."""
+        return resolve_symmetry(self)[0]
+
+    @property
+    def symmetry_copies(self) -> int:
+        """How many mirror images of the modelled part make the whole ball (1 for the axisymmetric model)."""
+        sym = self.symmetry
+        return 1 if sym is None else SYMMETRY_COPIES[sym]
 
     @property
     def floor_mass(self) -> float | None:
@@ -391,6 +434,120 @@ class Scene:
         Derived defaults (mesh.size_far, output.directory, ...) are derived again from the new values.
         """
         return SCHEMA.build(self._raw, source=self.source, stem=self.name, overrides=overrides)
+
+
+# ------------------------------------------------------------------------------- the model's kinematics
+
+
+def _motion(v) -> dict:
+    """What breaks the symmetries of a scene: an oblique incidence angle (degrees), a spin (rad/s), a floor
+    without an axis (keys that later sections add; absent keys count as zero)."""
+    get = v.get if isinstance(v, dict) else (lambda k, d=None: d)
+    angle = get("ball.angle", 0.0) or 0.0
+    spin = tuple(get("ball.spin", (0.0, 0.0, 0.0)) or (0.0, 0.0, 0.0))
+    return {"angle": float(angle), "spin": spin}
+
+
+def _kinematics_of(values: dict) -> tuple[str, str]:
+    """(kinematics, reason) from the flat values of a scene."""
+    asked = values["geometry.kinematics"]
+    motion = _motion(values)
+    oblique = motion["angle"] != 0.0
+    spinning = any(w != 0.0 for w in motion["spin"])
+    if asked == "axisymmetric":
+        return "axisymmetric", "geometry.kinematics = 'axisymmetric' given"
+    if asked == "3d":
+        return "3d", "geometry.kinematics = '3d' given"
+    if oblique or spinning:
+        why = " and ".join(w for w, on in (("an oblique impact", oblique), ("a spin", spinning)) if on)
+        return "3d", f"geometry.kinematics = 'auto': {why} is not axisymmetric"
+    return "axisymmetric", ("geometry.kinematics = 'auto': a normal impact of a ball of revolution on an "
+                            "axisymmetric floor with no spin")
+
+
+def _symmetry_of(values: dict) -> tuple[str | None, str]:
+    """(symmetry, reason) of the 3D model from the flat values (None for the axisymmetric model)."""
+    if _kinematics_of(values)[0] != "3d":
+        return None, "axisymmetric model"
+    asked = values["geometry.symmetry"]
+    motion = _motion(values)
+    wx, wy, wz = motion["spin"]
+    in_plane = wx == 0.0 and wz == 0.0  # motion in the x-z plane, spin about y only
+    normal = motion["angle"] == 0.0 and wy == 0.0 and in_plane
+    smallest = "quarter" if normal else ("half" if in_plane else "none")
+    if asked == "auto":
+        return smallest, f"geometry.symmetry = 'auto': the smallest model the motion allows ({smallest})"
+    return asked, f"geometry.symmetry = {asked!r} given"
+
+
+def resolve_kinematics(scene) -> tuple[str, str]:
+    """(kinematics, reason) of a Scene."""
+    return _kinematics_of(_flat(scene))
+
+
+def resolve_symmetry(scene) -> tuple[str | None, str]:
+    """(symmetry, reason) of a Scene; None for the axisymmetric model."""
+    return _symmetry_of(_flat(scene))
+
+
+def _flat(scene) -> dict:
+    """The flat "section.key" values that the kinematics depend on."""
+    out = {"geometry.kinematics": scene.geometry.kinematics, "geometry.symmetry": scene.geometry.symmetry}
+    for k in ("angle", "spin"):
+        if hasattr(scene.ball, k):
+            out[f"ball.{k}"] = getattr(scene.ball, k)
+    return out
+
+
+def _symmetry_broken(v) -> str | None:
+    """Why the asked symmetry is broken by the scene's motion, or None."""
+    if _kinematics_of(v)[0] != "3d" or v["geometry.symmetry"] in ("auto", "none"):
+        return None
+    motion = _motion(v)
+    wx, wy, wz = motion["spin"]
+    asked = v["geometry.symmetry"]
+    if asked == "half" and (wx != 0.0 or wz != 0.0):
+        return (f"geometry.symmetry = 'half' keeps the motion in the x-z plane (spin about y only), but ball.spin = "
+                f"{list(motion['spin'])} turns about x or z: use geometry.symmetry = 'none' or 'auto'")
+    if asked == "quarter" and (motion["angle"] != 0.0 or any(w != 0.0 for w in motion["spin"])):
+        return (f"geometry.symmetry = 'quarter' models a normal impact without spin, but ball.angle = "
+                f"{motion['angle']} and ball.spin = {list(motion['spin'])}: use geometry.symmetry = 'half', "
+                "'none' or 'auto'")
+    return None
+
+
+# the 3D model so far: an elastic ball on the rigid plane, frictionless, with an impulse scheme
+THREE_D_REFUSED = (
+    ("floor.model", lambda v: v["floor.model"] != "rigid",
+     "a deformable floor has no 3D form yet (the rigid plane only): use floor.model = 'rigid' or "
+     "geometry.kinematics = 'axisymmetric'"),
+    ("ball.model", lambda v: v["ball.model"] != "elastic",
+     "the j2 ball has no 3D return map yet: use ball.model = 'elastic' or geometry.kinematics = 'axisymmetric'"),
+    ("contact.scheme", lambda v: v["contact.scheme"] == "redistributed_newmark",
+     "the 3D step needs an impulse scheme: contact.scheme = 'redistributed' or 'thesis'"),
+    ("contact.operator", lambda v: v["contact.operator"] == "consistent",
+     "the 3D contact acts on the nodes (contact.operator = 'lumped')"),
+    ("stress.enabled", lambda v: bool(v["stress.enabled"]),
+     "stress recovery is axisymmetric so far: set stress.enabled = false (fields.xdmf carries u and v in 3D)"),
+    ("solver.step", lambda v: v["solver.step"] == "newton",
+     "the 3D step is its own active-set solver: solver.step = 'auto'"),
+)
+
+
+def _three_d_rules() -> tuple:
+    rules = []
+    for name, broken, cure in THREE_D_REFUSED:
+        rules.append(Rule(("geometry.kinematics", name),
+                          lambda v, b=broken: _kinematics_of(v)[0] == "3d" and b(v),
+                          lambda v, n=name, c=cure: f"{n} = {fmt(v[n])} in 3D ({_kinematics_of(v)[1]}): {c}"))
+    rules.append(Rule(("geometry.kinematics", "geometry.symmetry"),
+                      lambda v: _kinematics_of(v)[0] != "3d" and v["geometry.symmetry"] != "auto",
+                      lambda v: f"geometry.symmetry = {fmt(v['geometry.symmetry'])} is a symmetry of the 3D model, "
+                                f"but the run is axisymmetric ({_kinematics_of(v)[1]}): set "
+                                "geometry.kinematics = '3d' or leave geometry.symmetry = 'auto'"))
+    rules.append(Rule(("geometry.symmetry",), lambda v: _symmetry_broken(v) is not None,
+                      lambda v: _symmetry_broken(v)))
+    return tuple(rules)
 
 
 # ------------------------------------------------------------------------------- cross-key declarations
@@ -503,7 +660,10 @@ RULES = (
 )
 
 
-SECTIONS = {"ball": BallConfig, "floor": FloorConfig, "mesh": MeshConfig, "time": TimeConfig,
+RULES = RULES + _three_d_rules()
+
+
+SECTIONS = {"ball": BallConfig, "floor": FloorConfig, "geometry": GeometryConfig, "mesh": MeshConfig, "time": TimeConfig,
             "viscosity": ViscosityConfig, "contact": ContactConfig, "solver": SolverConfig, "newton": NewtonConfig,
             "output": OutputConfig, "stress": StressConfig}
 SCHEMA = Schema(Scene, SECTIONS, GROUPS, RULES)
