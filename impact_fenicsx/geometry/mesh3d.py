@@ -11,8 +11,8 @@ the quarter, pi for the half, twice pi for the full ball, which is two half ball
 conforming mesh), with the section's arc split at the cap's edge, so that the cap is its own surface and no
 surface meets another at a shallow angle. Element size: `size_contact` within `refine_radius` of the south
 pole, then growing linearly with the distance at slope 1 / GRADING_FACTOR up to `size_far` (mesh.py's
-Threshold field). gmsh's 3D Delaunay on one thread (deterministic: the same file on every run), then its
-tetrahedral optimiser.
+Threshold field). gmsh's 3D Delaunay (HXT for large meshes: HXT_ABOVE_CELLS) on one thread, deterministic
+(the same file on every run), then its tetrahedral optimiser.
 
 Cached by a digest of the parameters, generated on rank 0 under a temporary name and renamed, and distributed
 with mesh.py's deterministic partitioner from rank 0 (mesh.py's `ensure_mesh_file` does the caching).
@@ -33,8 +33,12 @@ from impact_fenicsx.geometry import mesh as _mesh2d
 from impact_fenicsx.geometry.mesh import (GRADING_FACTOR, MESH_DIR, _digest, _threshold, deterministic_partitioner,
                                           ensure_mesh_file, mesh_path)
 
-GENERATOR3D_VERSION = 1  # bump when the geometry, the tags or the size field below change: part of the cache key
+GENERATOR3D_VERSION = 2  # bump when the geometry, the tags or the size field below change: part of the cache key
 DEFAULT_MAX_CELLS = 20_000_000  # refused above this many estimated tetrahedra (load_mesh3d's max_cells)
+# gmsh's 3D algorithm: Delaunay (1) up to this many estimated tetrahedra, HXT (10) above. Both deterministic on
+# one thread; on the quarter thesis ball at 10 um (340 000 tetrahedra) Delaunay took 23-29 s, HXT 1.7-1.9 s
+# for 291 000 tetrahedra of slightly lower quality (gmsh's gamma min 0.24 against 0.27, median 0.80 against 0.83)
+HXT_ABOVE_CELLS = 200_000
 
 # estimate_cells: gmsh's Delaunay + optimiser makes this share of the tetrahedra that regular tetrahedra of
 # the target size would need (measured 0.53 to 0.78 from 600 to 590 000 cells, the larger meshes lower)
@@ -261,7 +265,7 @@ def _generate_ball3d(p: Mesh3DParameters, path: Path) -> None:
         field.setAsBackgroundMesh(_threshold(field, dist, p.size_contact, p.size_far, p.refine_radius))
         for name, value in {"Mesh.MeshSizeExtendFromBoundary": 0, "Mesh.MeshSizeFromPoints": 0,
                             "Mesh.MeshSizeFromCurvature": 0, "Mesh.Algorithm": 6,  # Frontal-Delaunay faces
-                            "Mesh.Algorithm3D": 1,  # Delaunay: deterministic, better shaped than HXT here
+                            "Mesh.Algorithm3D": 10 if estimate_cells(p) > HXT_ABOVE_CELLS else 1,
                             "Mesh.Optimize": 1, "Mesh.MshFileVersion": 4.1}.items():
             gmsh.option.setNumber(name, value)
         model.mesh.generate(3)

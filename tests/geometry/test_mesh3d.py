@@ -192,6 +192,25 @@ def test_estimate_cells(p, cache):
     assert 1 / 1.5 < cells / estimate_cells(p) < 1.5, (cells, estimate_cells(p))
 
 
+@pytest.mark.parametrize("hxt", [False, True], ids=["delaunay", "hxt"])
+def test_generation_is_deterministic(hxt, cache, monkeypatch):
+    """Two generations write the same file (one gmsh thread), with Delaunay and with HXT (large meshes)."""
+    from impact_fenicsx.geometry import mesh3d
+
+    if hxt:
+        monkeypatch.setattr(mesh3d, "HXT_ABOVE_CELLS", 0)
+    p = coarse("quarter")
+    files = []
+    for name in ("a", "b"):
+        load_mesh3d(p, MPI.COMM_WORLD, cache / name)
+        files.append(mesh_path(p, cache / name).read_bytes())
+    assert files[0] == files[1]
+    msh, *_ = load_mesh3d(p, MPI.COMM_WORLD, cache / "a")
+    q = mesh_quality(msh)
+    assert q["radius_ratio_min"] > 0.2  # measured 0.31 (Delaunay), 0.35 (HXT)
+    assert 1 / 1.5 < q["cells"] / estimate_cells(p) < 1.5
+
+
 def test_refused_before_meshing(cache):
     p = coarse("quarter")
     with pytest.raises(MeshError, match=f"about {estimate_cells(p):,} tetrahedra.*max_cells = 100"):
