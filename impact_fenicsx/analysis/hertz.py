@@ -45,6 +45,11 @@ from functools import lru_cache
 import numpy as np
 import numpy.typing as npt
 
+from ..elastic_constants import young_from_lame
+
+#: Lame parameters in Pa to (E in Pa, nu): the one conversion of elastic_constants.py, under Hertz's name.
+lame_to_young_poisson = young_from_lame
+
 #: tau_c = 2 int_0^1 (1 - x^(5/2))^(-1/2) dx = (4/5) B(2/5, 1/2) = 2.94328: t_c = tau_c delta_max / v
 #: (Johnson sec. 11.4 quotes 2.94; with delta_max inserted it becomes 2.868 (m^2/(R E*^2 v))^(1/5)).
 CONTACT_TIME_CONSTANT = 0.8 * math.sqrt(math.pi) * math.gamma(0.4) / math.gamma(0.9)
@@ -71,14 +76,6 @@ def combined_modulus(youngs_modulus: float, poisson_ratio: float, floor_youngs_m
 def sphere_mass(radius: float, density: float) -> float:
     """Mass m = 4/3 pi R^3 rho in kg."""
     return 4.0 / 3.0 * math.pi * radius**3 * density
-
-
-def lame_to_young_poisson(lmbda, mu):
-    """Lame parameters in Pa to (E in Pa, nu).
-
-    E = mu (3 lambda + 2 mu) / (lambda + mu), nu = lambda / (2 (lambda + mu)).
-    """
-    return mu * (3.0 * lmbda + 2.0 * mu) / (lmbda + mu), lmbda / (2.0 * (lmbda + mu))
 
 
 @lru_cache(maxsize=1)

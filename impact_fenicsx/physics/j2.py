@@ -68,7 +68,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from .materials import lame_from_young, young_from_lame
+from ..elastic_constants import bulk_modulus, lame_from_young, young_from_lame
 
 SQRT2 = math.sqrt(2.0)
 SQRT_2_3 = math.sqrt(2.0 / 3.0)
@@ -89,7 +89,7 @@ class J2Material:
     lame_mu: float  # Pa (shear modulus)
     yield_strength: float  # Pa, initial uniaxial yield stress Y
     hardening_modulus: float = 0.0  # Pa, H: yield stress Y + H alpha
-    perzyna_viscosity: float = 0.0  # Pa s, eta of thesis eq. 1.32; 0 = rate independent
+    viscoplastic_viscosity: float = 0.0  # Pa s, Perzyna's eta of thesis eq. 1.32; 0 = rate independent
 
     def __post_init__(self) -> None:
         if not self.lame_mu > 0.0:
@@ -100,20 +100,20 @@ class J2Material:
             raise ValueError(f"yield_strength must be > 0, got {self.yield_strength}")
         if not self.hardening_modulus >= 0.0:
             raise ValueError(f"hardening_modulus must be >= 0, got {self.hardening_modulus}")
-        if not self.perzyna_viscosity >= 0.0:
-            raise ValueError(f"perzyna_viscosity must be >= 0, got {self.perzyna_viscosity}")
+        if not self.viscoplastic_viscosity >= 0.0:
+            raise ValueError(f"viscoplastic_viscosity must be >= 0, got {self.viscoplastic_viscosity}")
 
     @classmethod
     def from_youngs(cls, youngs_modulus: float, poisson_ratio: float, yield_strength: float,
-                    hardening_modulus: float = 0.0, perzyna_viscosity: float = 0.0) -> J2Material:
+                    hardening_modulus: float = 0.0, viscoplastic_viscosity: float = 0.0) -> J2Material:
         """The material from Young's modulus E (Pa) and Poisson's ratio nu instead of the Lame constants."""
         return cls(*lame_from_young(youngs_modulus, poisson_ratio), yield_strength, hardening_modulus,
-                   perzyna_viscosity)
+                   viscoplastic_viscosity)
 
     @property
     def bulk_modulus(self) -> float:
         """K = lambda + 2 mu / 3, Pa."""
-        return self.lame_lambda + 2.0 * self.lame_mu / 3.0
+        return bulk_modulus(self.lame_lambda, self.lame_mu)
 
     @property
     def youngs_modulus(self) -> float:
@@ -204,7 +204,7 @@ def update(eps: npt.ArrayLike, eps_p_old: npt.ArrayLike, alpha_old: npt.ArrayLik
             returns it).
         alpha_old: equivalent plastic strain at the start of the step, (N,), >= 0.
         material: the material.
-        dt: step, s; needed (> 0) only if material.perzyna_viscosity > 0.
+        dt: step, s; needed (> 0) only if material.viscoplastic_viscosity > 0.
         tangent: also return the consistent tangent (N, 4, 4): C at elastic points, C_alg (module docstring)
             at plastic ones.
         energies: also return psi, hardening_energy and omega (N,), J/m^3.
@@ -232,7 +232,7 @@ def update(eps: npt.ArrayLike, eps_p_old: npt.ArrayLike, alpha_old: npt.ArrayLik
         raise ValueError(f"tangent_out must be float64 of shape {(n_pts, 4, 4)}, got {tangent_out.dtype} "
                          f"{tangent_out.shape}")
     mu, kappa = material.lame_mu, material.bulk_modulus
-    h, eta = material.hardening_modulus, material.perzyna_viscosity
+    h, eta = material.hardening_modulus, material.viscoplastic_viscosity
     if eta > 0.0 and not dt > 0.0:
         raise ValueError(f"a Perzyna viscosity {eta} Pa s needs a step dt > 0, got {dt}")
     denom = 2.0 * mu + 2.0 / 3.0 * h + (eta / dt if eta > 0.0 else 0.0)  # D of the module docstring

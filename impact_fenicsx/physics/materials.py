@@ -12,25 +12,16 @@ Kelvin-Voigt viscosity (thesis eq. 1.25 / 4.3) is part of the material: sigma_v 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 import numpy.typing as npt
 
+from ..elastic_constants import lame_from_young, p_wave_speed, s_wave_speed, young_from_lame
+from .j2 import J2Material
 
-def lame_from_young(youngs_modulus: float, poisson_ratio: float) -> tuple[float, float]:
-    """(lambda, mu) in Pa from E (Pa) and nu: lambda = E nu / ((1 + nu)(1 - 2 nu)), mu = E / (2 (1 + nu))."""
-    e, nu = youngs_modulus, poisson_ratio
-    return e * nu / ((1.0 + nu) * (1.0 - 2.0 * nu)), e / (2.0 * (1.0 + nu))
-
-
-def young_from_lame(lame_lambda: float, lame_mu: float) -> tuple[float, float]:
-    """(E in Pa, nu) from Lame's constants: E = mu (3 lambda + 2 mu) / (lambda + mu), nu = lambda / (2 (lambda
-    + mu))."""
-    lam, mu = lame_lambda, lame_mu
-    return mu * (3.0 * lam + 2.0 * mu) / (lam + mu), lam / (2.0 * (lam + mu))
+__all__ = ["ElasticMaterial", "PlasticMaterial", "elastic_tangent", "lame_from_young", "young_from_lame"]
 
 
 def elastic_tangent(lmbda: float, mu: float) -> npt.NDArray[np.float64]:
@@ -65,12 +56,12 @@ class ElasticMaterial:
     @property
     def p_wave_speed(self) -> float:
         """c_L = sqrt((lambda + 2 mu) / rho), m/s."""
-        return math.sqrt((self.lame_lambda + 2.0 * self.lame_mu) / self.density)
+        return p_wave_speed(self.lame_lambda, self.lame_mu, self.density)
 
     @property
     def s_wave_speed(self) -> float:
         """c_T = sqrt(mu / rho), m/s."""
-        return math.sqrt(self.lame_mu / self.density)
+        return s_wave_speed(self.lame_mu, self.density)
 
     @property
     def viscous(self) -> bool:
@@ -101,14 +92,14 @@ class PlasticMaterial(ElasticMaterial):
 
     yield_strength: float = 2e9  # Pa, initial uniaxial yield stress Y
     hardening_modulus: float = 0.0  # Pa, H: yield stress Y + H alpha
-    perzyna_viscosity: float = 0.0  # Pa s, eta: plastic strain rate (sigma - P_K sigma) / eta; 0: rate independent
+    # Pa s, Perzyna's eta (the scene key ball/floor.viscoplastic_viscosity): plastic strain rate
+    # (sigma - P_K sigma) / eta; 0: rate independent
+    viscoplastic_viscosity: float = 0.0
 
     linear: ClassVar[bool] = False
     state_names: ClassVar[tuple[str, ...]] = ("eps_p", "alpha")
 
     @property
-    def j2(self):
-        from .j2 import J2Material
-
+    def j2(self) -> J2Material:
         return J2Material(self.lame_lambda, self.lame_mu, self.yield_strength, self.hardening_modulus,
-                          self.perzyna_viscosity)
+                          self.viscoplastic_viscosity)
