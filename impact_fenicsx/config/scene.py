@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..elastic_constants import bulk_modulus, lame_from_young, p_wave_speed, s_wave_speed, young_from_lame
+from ..physics.materials import lame_from_young, young_from_lame
 from .schema import (
     BOOL,
     FLOAT,
@@ -86,36 +86,55 @@ STRESS_FIELDS = ("stress", "max_shear", "von_mises", "contact_pressure")
 class BallConfig:
     """[ball]: geometry, material and motion of the ball."""
 
-    radius: float = key(FLOAT, 0.01, gt=0.0, le=10.0)  # m
-    density: float = key(FLOAT, 7850.0, gt=0.0)  # kg/m^3
-    youngs_modulus: float = key(FLOAT, None, gt=0.0)  # Pa (E)
-    poisson_ratio: float = key(FLOAT, None, gt=-1.0, lt=0.5)  # 1 (nu)
-    lame_lambda: float = key(FLOAT, 121e9, gt=Ref("ball.lame_mu", -2.0 / 3.0, "-2/3*ball.lame_mu"))  # Pa
-    lame_mu: float = key(FLOAT, 80.8e9, gt=0.0)  # Pa (shear modulus)
-    yield_strength: float = key(FLOAT, 2e9, gt=0.0)  # Pa: the yield checks, and the initial yield stress of j2
-    speed: float = key(FLOAT, 2.0, ge=0.0, lt=1e4)  # m/s, speed at first contact when drop_height = 0
-    drop_height: float = key(FLOAT, 0.0, ge=0.0)  # m, free fall height above first contact
-    # the constitutive model: "elastic" (linear, the thesis) or "j2" (von Mises plasticity, small strains)
-    model: str = key(STR, "elastic", choices=("elastic", "j2"))
-    hardening_modulus: float = key(FLOAT, 0.0, ge=0.0)  # Pa, linear isotropic hardening of j2 (0: perfect)
-    viscoplastic_viscosity: float = key(FLOAT, 0.0, ge=0.0)  # Pa s, Perzyna (eqs. 1.32, 1.37); 0: rate independent
-    impacts: int = key(INT, 1, ge=1, le=1000)  # impacts on the same spot (the ball is sent back after each)
+    radius: float = key(FLOAT, 0.01, gt=0.0, le=10.0, unit="m", doc="radius of the ball")
+    density: float = key(FLOAT, 7850.0, gt=0.0, unit="kg/m^3", doc="mass density of the ball")
+    youngs_modulus: float = key(FLOAT, None, gt=0.0, unit="Pa",
+                                doc="Young's modulus E, with ball.poisson_ratio (or give lame_lambda + lame_mu)")
+    poisson_ratio: float = key(FLOAT, None, gt=-1.0, lt=0.5, unit="1",
+                               doc="Poisson's ratio nu, with ball.youngs_modulus")
+    lame_lambda: float = key(
+        FLOAT, 121e9, gt=Ref("ball.lame_mu", -2.0 / 3.0, "-2/3*ball.lame_mu"), unit="Pa",
+        doc="Lame's first parameter lambda, with ball.lame_mu (the default pair: the thesis's steel)")
+    lame_mu: float = key(FLOAT, 80.8e9, gt=0.0, unit="Pa",
+                         doc="shear modulus mu (Lame's second parameter), with ball.lame_lambda")
+    yield_strength: float = key(
+        FLOAT, 2e9, gt=0.0, unit="Pa",
+        doc="yield stress Y: the stress monitor's yield checks, and the initial yield stress of a j2 ball")
+    speed: float = key(
+        FLOAT, 2.0, ge=0.0, lt=1e4, unit="m/s",
+        doc="downward speed at the start: at first contact when drop_height = 0; the speed of each relaunch when "
+            "impacts > 1")
+    drop_height: float = key(
+        FLOAT, 0.0, ge=0.0, unit="m",
+        doc="free fall before first contact (needs gravity > 0), jumped analytically: impact speed sqrt(speed^2 + "
+            "2 g h)")
+    model: str = key(
+        STR, "elastic", choices=("elastic", "j2"),
+        doc="constitutive model: 'elastic' (linear, the thesis) or 'j2' (von Mises plasticity, small strains; "
+            "docs/plasticity.md)")
+    hardening_modulus: float = key(FLOAT, 0.0, ge=0.0, unit="Pa",
+                                   doc="linear isotropic hardening modulus H of the j2 ball (0: perfectly plastic)")
+    viscoplastic_viscosity: float = key(
+        FLOAT, 0.0, ge=0.0, unit="Pa s",
+        doc="Perzyna viscosity of the j2 ball (thesis eqs. 1.32, 1.37; 0: rate independent)")
+    impacts: int = key(INT, 1, ge=1, le=1000,
+                       doc="impacts on the same spot: after each separation the ball is sent back at ball.speed")
     material_form: str = "lame"  # which pair was given: "youngs" (E, nu) or "lame" (lambda, mu)
 
     @property
     def wave_speed(self) -> float:
         """Longitudinal (P) wave speed c_L = sqrt((lambda + 2 mu) / rho), m/s."""
-        return p_wave_speed(self.lame_lambda, self.lame_mu, self.density)
+        return math.sqrt((self.lame_lambda + 2.0 * self.lame_mu) / self.density)
 
     @property
     def shear_wave_speed(self) -> float:
         """Shear (S) wave speed c_T = sqrt(mu / rho), m/s."""
-        return s_wave_speed(self.lame_mu, self.density)
+        return math.sqrt(self.lame_mu / self.density)
 
     @property
     def bulk_modulus(self) -> float:
         """Bulk modulus K = lambda + 2/3 mu, Pa."""
-        return bulk_modulus(self.lame_lambda, self.lame_mu)
+        return self.lame_lambda + 2.0 * self.lame_mu / 3.0
 
     @property
     def mass(self) -> float:
@@ -129,23 +148,37 @@ class FloorConfig:
     under it, axisymmetric about the same axis, its top face at z = -ball.radius (SI units). Material keys
     left out take the ball's values (the same steel)."""
 
-    model: str = key(STR, "rigid", choices=("rigid", "elastic", "j2"))
-    youngs_modulus: float | None = key(FLOAT, None, gt=0.0)  # Pa
-    poisson_ratio: float | None = key(FLOAT, None, gt=-1.0, lt=0.5)
-    lame_lambda: float | None = key(FLOAT, None, gt=Ref("floor.lame_mu", -2.0 / 3.0, "-2/3*floor.lame_mu"))  # Pa
-    lame_mu: float | None = key(FLOAT, None, gt=0.0)  # Pa
-    density: float | None = key(FLOAT, None, gt=0.0)  # kg/m^3
-    yield_strength: float | None = key(FLOAT, None, gt=0.0)  # Pa, j2
-    hardening_modulus: float | None = key(FLOAT, None, ge=0.0)  # Pa, j2
-    viscoplastic_viscosity: float | None = key(FLOAT, None, ge=0.0)  # Pa s, j2
-    thickness: float = key(FLOAT, lambda v: 2.0 * v["ball.radius"], gt=0.0, le=100.0)  # m
-    radius: float = key(FLOAT, lambda v: 2.0 * v["ball.radius"], gt=0.0, le=100.0)  # m
-    # "fixed": bottom face clamped; "free": a floating block; "absorbing": Lysmer-Kuhlemeyer dashpots on the
-    # bottom and the outer face (waves leave as into a half-space)
-    support: str = key(STR, "fixed", choices=("fixed", "free", "absorbing"))
-    # "cylinder": the block or plate of floor.radius and floor.thickness; "sphere": a second ball of radius
-    # floor.radius under the first, touching it at t = 0 (free: support "free"; floor.thickness is not used)
-    shape: str = key(STR, "cylinder", choices=("cylinder", "sphere"))
+    model: str = key(
+        STR, "rigid", choices=("rigid", "elastic", "j2"),
+        doc="what the ball lands on: 'rigid' (the thesis's plane), 'elastic' or 'j2' (a deformable body; "
+            "docs/floor.md)")
+    youngs_modulus: float | None = key(
+        FLOAT, None, gt=0.0, unit="Pa",
+        doc="the floor's Young's modulus, with floor.poisson_ratio; default: the ball's material")
+    poisson_ratio: float | None = key(FLOAT, None, gt=-1.0, lt=0.5, unit="1",
+                                      doc="the floor's Poisson's ratio, with floor.youngs_modulus")
+    lame_lambda: float | None = key(FLOAT, None, gt=Ref("floor.lame_mu", -2.0 / 3.0, "-2/3*floor.lame_mu"), unit="Pa",
+                                    doc="the floor's Lame lambda, with floor.lame_mu; default: the ball's material")
+    lame_mu: float | None = key(FLOAT, None, gt=0.0, unit="Pa", doc="the floor's shear modulus, with floor.lame_lambda")
+    density: float | None = key(FLOAT, None, gt=0.0, unit="kg/m^3", doc="the floor's density; default: the ball's")
+    yield_strength: float | None = key(FLOAT, None, gt=0.0, unit="Pa",
+                                       doc="yield stress of a j2 floor; default: the ball's")
+    hardening_modulus: float | None = key(FLOAT, None, ge=0.0, unit="Pa",
+                                          doc="hardening modulus of a j2 floor; default: the ball's")
+    viscoplastic_viscosity: float | None = key(FLOAT, None, ge=0.0, unit="Pa s",
+                                               doc="Perzyna viscosity of a j2 floor; default: the ball's")
+    thickness: float = key(FLOAT, lambda v: 2.0 * v["ball.radius"], gt=0.0, le=100.0, unit="m",
+                           doc="height of the floor cylinder; default 2 ball.radius")
+    radius: float = key(FLOAT, lambda v: 2.0 * v["ball.radius"], gt=0.0, le=100.0, unit="m",
+                        doc="radius of the floor cylinder, or of the floor sphere; default 2 ball.radius")
+    support: str = key(
+        STR, "fixed", choices=("fixed", "free", "absorbing"),
+        doc="'fixed' (bottom face clamped), 'free' (a floating block), 'absorbing' (Lysmer-Kuhlemeyer dashpots on "
+            "the bottom and outer faces: a half-space)")
+    shape: str = key(
+        STR, "cylinder", choices=("cylinder", "sphere"),
+        doc="'cylinder' (a block or plate), or 'sphere': a second ball of radius floor.radius under the first "
+            "(needs support 'free'; thickness unused)")
     material_form: str | None = None  # which pair was given: "youngs" or "lame" (None: the ball's)
 
     @property
@@ -169,51 +202,84 @@ class GeometryConfig:
     y = 0: motion in the x-z plane, spin about y) for an oblique one. See `Scene.kinematics`, `Scene.symmetry`.
     """
 
-    kinematics: str = key(STR, "auto", choices=KINEMATICS)
-    symmetry: str = key(STR, "auto", choices=SYMMETRIES)
+    kinematics: str = key(STR, "auto", choices=KINEMATICS,
+                          doc="the model: 'axisymmetric' (the meridian plane), '3d', or 'auto' (see above)")
+    symmetry: str = key(STR, "auto", choices=SYMMETRIES,
+                        doc="the symmetry planes of the 3D model: 'none', 'half', 'quarter', or 'auto' (see above)")
 
 
 @dataclass(frozen=True)
 class MeshConfig:
     """[mesh]: element sizes and degree."""
 
-    size_contact: float = key(FLOAT, 40e-6, gt=0.0, lt=Ref("ball.radius", 0.25, "ball.radius/4"))  # m
-    size_far: float = key(FLOAT, lambda v: min(1e-3, v["ball.radius"] / 10.0),
-                           ge=Ref("mesh.size_contact"), le=Ref("ball.radius"))  # m
-    refine_radius: float | None = key(FLOAT, None, gt=0.0, le=Ref("ball.radius"))  # m; None: solver derives
-    degree: int = key(INT, 1, choices=(1, 2))  # polynomial degree of the displacement
+    size_contact: float = key(FLOAT, 40e-6, gt=0.0, lt=Ref("ball.radius", 0.25, "ball.radius/4"), unit="m",
+                              doc="element size near the contact (the floor is meshed alike)")
+    size_far: float = key(
+        FLOAT, lambda v: min(1e-3, v["ball.radius"] / 10.0), ge=Ref("mesh.size_contact"), le=Ref("ball.radius"),
+        unit="m",
+        doc="element size far from the contact; default min(1 mm, ball.radius/10)")
+    refine_radius: float | None = key(
+        FLOAT, None, gt=0.0, le=Ref("ball.radius"), unit="m",
+        doc="radius of the refined zone at the contact; default from the Hertz contact radius (Tabor's plastic "
+            "radius for j2)")
+    degree: int = key(
+        INT, 1, choices=(1, 2),
+        doc="polynomial degree of the displacement: 1, or 2 against locking (P2 mass lumped by HRZ in the "
+            "redistributed schemes)")
 
 
 @dataclass(frozen=True)
 class TimeConfig:
     """[time]: time step and end of the run (see `Scene.time_step` for the step actually used)."""
 
-    dt: float | None = key(FLOAT, None, gt=0.0)  # s; None: cfl * size_contact / c_L
-    cfl: float | None = key(FLOAT, None, gt=0.0, le=1000.0)  # 1; None: 0.25 unless dt is given
-    end: float | None = key(FLOAT, None, gt=0.0)  # s; None: until separation plus a margin
-    max_steps: int = key(INT, 10_000_000, ge=1)  # steps
+    dt: float | None = key(
+        FLOAT, None, gt=0.0, unit="s",
+        doc="time step (dt or cfl, not both); default 214 steps per Hertz contact time (redistributed), 107 "
+            "(redistributed_newmark), 0.25 h/c_L (thesis)")
+    cfl: float | None = key(FLOAT, None, gt=0.0, le=1000.0, unit="1",
+                            doc="time step as a multiple of the CFL step h/c_L = mesh.size_contact / c_L")
+    end: float | None = key(
+        FLOAT, None, gt=0.0, unit="s",
+        doc="end of the run; default: the ball's separation plus a margin (5 % of the Hertz contact time, more for "
+            "plastic bodies)")
+    max_steps: int = key(INT, 10_000_000, ge=1, doc="stop after this many steps (with a warning)")
 
 
 @dataclass(frozen=True)
 class ViscosityConfig:
     """[viscosity]: Kelvin-Voigt numerical viscosity (thesis eq. 1.25 / 4.3)."""
 
-    lambda_v: float = key(FLOAT, 0.0, ge=0.0)  # Pa s
-    mu_v: float = key(FLOAT, 0.0, ge=0.0)  # Pa s
+    lambda_v: float = key(FLOAT, 0.0, ge=0.0, unit="Pa s",
+                          doc="Kelvin-Voigt numerical viscosity, the lambda-like coefficient (thesis eq. 4.3: 12.1e3)")
+    mu_v: float = key(FLOAT, 0.0, ge=0.0, unit="Pa s",
+                      doc="Kelvin-Voigt numerical viscosity, the mu-like coefficient (thesis eq. 4.3: 8.08e3)")
 
 
 @dataclass(frozen=True)
 class ContactConfig:
     """[contact]: Signorini contact as a linear complementarity problem per step."""
 
-    scheme: str = key(STR, "redistributed", choices=("thesis", "redistributed", "redistributed_newmark"))
-    solver: str = key(STR, "tao", choices=("tao", "pgs", "active_set"))
-    operator: str = key(STR, "lumped", choices=("lumped", "consistent"))  # contact operator B (eq. 3.3)
-    tao_type: str = key(STR, "tron", choices=("tron", "gpcg", "bnls", "blmvm", "bncg"))
-    tol: float = key(FLOAT, 1e-10, gt=0.0, lt=1.0)  # 1, LCP tolerance relative to the largest free gap
-    max_it: int = key(INT, 500, ge=1)  # iterations
-    candidate_factor: float = key(FLOAT, 3.0, ge=1.0, le=100.0)  # 1, times the predicted Hertz radius
-    energy_tolerance: float = key(FLOAT, 1e-3, gt=0.0)  # 1, allowed relative energy growth
+    scheme: str = key(
+        STR, "redistributed", choices=("thesis", "redistributed", "redistributed_newmark"),
+        doc="time scheme: 'thesis' (consistent mass), 'redistributed' (massless contact nodes), "
+            "'redistributed_newmark' (averaged contact force); docs/stability.md")
+    solver: str = key(
+        STR, "tao", choices=("tao", "pgs", "active_set"),
+        doc="LCP solver of the linear step: 'tao' (PETSc TAO, prefix contact_), 'pgs' (thesis sec. 3.4), "
+            "'active_set' (semismooth Newton)")
+    operator: str = key(
+        STR, "lumped", choices=("lumped", "consistent"),
+        doc="contact operator B: 'lumped', or the thesis's 'consistent' form of eq. 3.3 (rigid floor, elastic "
+            "ball, pgs or active_set)")
+    tao_type: str = key(STR, "tron", choices=("tron", "gpcg", "bnls", "blmvm", "bncg"),
+                        doc="the TAO bound-constrained solver (contact.solver = 'tao')")
+    tol: float = key(FLOAT, 1e-10, gt=0.0, lt=1.0, unit="1", doc="LCP tolerance, relative to the largest free gap")
+    max_it: int = key(INT, 500, ge=1, doc="LCP iterations per step")
+    candidate_factor: float = key(FLOAT, 3.0, ge=1.0, le=100.0, unit="1",
+                                  doc="contact candidate nodes out to this many predicted contact radii")
+    energy_tolerance: float = key(
+        FLOAT, 1e-3, gt=0.0, unit="1",
+        doc="allowed energy rise, relative to the initial energy, before the run stops as unstable")
 
 
 @dataclass(frozen=True)
@@ -222,14 +288,16 @@ class SolverConfig:
 
     # default: a direct solve (LU of the 2x2-block matrix, factorised once); the study found it the fastest
     # at every step size here (CG + Jacobi 3.6x slower at 1 h/c_L, 22x at 64 h/c_L)
-    ksp_type: str = key(STR, "preonly", choices=("cg", "preonly", "gmres", "minres"))
-    pc_type: str = key(STR, "lu", choices=("jacobi", "gamg", "cholesky", "lu", "bjacobi", "icc", "none", "sor"))
-    rtol: float = key(FLOAT, 1e-10, gt=0.0, lt=1.0)  # 1
-    atol: float = key(FLOAT, 1e-50, ge=0.0)  # residual norm, N (force units)
-    max_it: int = key(INT, 10000, ge=1)  # iterations
-    # the step solver: "auto" (the precomputed linear step for linear materials, Newton otherwise), or force
-    # "linear" or "newton" (the elastic material through Newton: a check of the nonlinear path)
-    step: str = key(STR, "auto", choices=("auto", "linear", "newton"))
+    ksp_type: str = key(
+        STR, "preonly", choices=("cg", "preonly", "gmres", "minres"),
+        doc="KSP of the step solve (options prefix step_: -step_ksp_type on the command line works too)")
+    pc_type: str = key(STR, "lu", choices=("jacobi", "gamg", "cholesky", "lu", "bjacobi", "icc", "none", "sor"),
+                       doc="preconditioner of the step solve ('lu' or 'cholesky' with preonly: a direct solve)")
+    rtol: float = key(FLOAT, 1e-10, gt=0.0, lt=1.0, unit="1", doc="KSP relative tolerance")
+    atol: float = key(FLOAT, 1e-50, ge=0.0, unit="N", doc="KSP absolute tolerance on the residual norm")
+    max_it: int = key(INT, 10000, ge=1, doc="KSP iterations")
+    step: str = key(STR, "auto", choices=("auto", "linear", "newton"),
+                    doc="'linear' (the precomputed fast path), 'newton', or 'auto': linear where every body is elastic")
 
     def petsc_options(self, prefix: str = "step_") -> dict[str, str | float | int]:
         """PETSc options database entries, e.g. {"step_ksp_type": "cg", ...}."""
@@ -246,24 +314,34 @@ class SolverConfig:
 class NewtonConfig:
     """[newton]: the nonlinear step (PETSc SNES, options prefix newton_), used by nonlinear materials."""
 
-    tol: float = key(FLOAT, 1e-9, gt=0.0, lt=1e-2)  # 1, the residual force relative to the Hertz peak force
-    max_it: int = key(INT, 50, ge=1, le=1000)  # Newton iterations per step
+    tol: float = key(FLOAT, 1e-9, gt=0.0, lt=1e-2, unit="1",
+                     doc="Newton tolerance: the residual force relative to the Hertz peak force")
+    max_it: int = key(INT, 50, ge=1, le=1000, doc="Newton iterations per step")
 
 
 @dataclass(frozen=True)
 class OutputConfig:
     """[output]: what is written, how often, and where."""
 
-    xdmf: bool = key(BOOL, False)
-    every: int | None = key(INT, None, ge=1)  # steps between XDMF frames; None: from frames_per_contact
-    history_every: int | None = key(INT, None, ge=1)  # steps between history rows; None: from rows_per_contact
-    # cadence in time, whatever dt: frames and history rows per predicted (Hertz) contact time
-    frames_per_contact: int = key(INT, 100, ge=1, le=100_000)
-    rows_per_contact: int = key(INT, 1000, ge=1, le=1_000_000)
-    fields: tuple[str, ...] = key(STR_LIST, (), choices=OUTPUT_FIELDS)
-    report: bool = key(BOOL, False)
-    checkpoint_every: int | str | None = key(STEPS_OR_SECONDS, None)  # steps (int) or wall time "600s"
-    directory: str = key(STR, lambda v: f"runs/{v['name']}", nonempty=True)  # relative to the cwd
+    xdmf: bool = key(BOOL, False, doc="write fields.xdmf (+ .h5; floor.xdmf for a deformable floor) for ParaView")
+    every: int | None = key(INT, None, ge=1, doc="steps between XDMF frames; default from output.frames_per_contact")
+    history_every: int | None = key(INT, None, ge=1,
+                                    doc="steps between history.csv rows; default from output.rows_per_contact")
+    frames_per_contact: int = key(INT, 100, ge=1, le=100_000,
+                                  doc="XDMF frames per predicted (Hertz) contact time, whatever dt")
+    rows_per_contact: int = key(INT, 1000, ge=1, le=1_000_000,
+                                doc="history.csv rows per predicted (Hertz) contact time, whatever dt")
+    fields: tuple[str, ...] = key(
+        STR_LIST, (), choices=OUTPUT_FIELDS,
+        doc="fields of stress.xdmf (all but displacement and velocity need stress.enabled); displacement and "
+            "velocity are always in fields.xdmf")
+    report: bool = key(BOOL, False,
+                       doc="write report.md, report.html and the figures at the end (run.py report DIR does it later)")
+    checkpoint_every: int | str | None = key(
+        STEPS_OR_SECONDS, None,
+        doc="a checkpoint every N steps (an integer) or every '600s' of wall time; default none")
+    directory: str = key(STR, lambda v: f"runs/{v['name']}", nonempty=True,
+                         doc="the run folder, relative to the working directory; default runs/<name>")
 
     @property
     def checkpoint_steps(self) -> int | None:
@@ -282,18 +360,24 @@ class OutputConfig:
 class StressConfig:
     """[stress]: stress recovery."""
 
-    enabled: bool = key(BOOL, False)
-    recovery: str = key(STR, "quadrature", choices=("nodal_average", "l2_projection", "quadrature"))
-    every: int = key(INT, 10, ge=1)  # steps between recoveries
+    enabled: bool = key(
+        BOOL, False,
+        doc="recover the elastic ball's stresses: yield, the Perzyna estimate, the wave speed (docs/stress.md)")
+    recovery: str = key(
+        STR, "quadrature", choices=("nodal_average", "l2_projection", "quadrature"),
+        doc="stress recovery: 'quadrature' (cell midpoints), 'nodal_average' (the thesis's), 'l2_projection'")
+    every: int = key(INT, 10, ge=1, doc="steps between stress recoveries")
 
 
 @dataclass(frozen=True)
 class Scene:
     """One validated run description; build it with `load_scene` or `scene_from_dict`."""
 
-    name: str = key(STR, lambda v: v[STEM], nonempty=True)
-    description: str = key(STR, "")
-    gravity: float = key(FLOAT, 0.0, ge=0.0, le=1000.0)  # m/s^2, body force -rho g e_z; 0 = off
+    name: str = key(STR, lambda v: v[STEM], nonempty=True,
+                    doc="the run's name: the default run folder is runs/<name>; default: the scene file's stem")
+    description: str = key(STR, "", doc="free text, kept with the resolved scene in summary.json")
+    gravity: float = key(FLOAT, 0.0, ge=0.0, le=1000.0, unit="m/s^2",
+                         doc="gravitational acceleration g, a body force -rho g e_z; 0 (off) as in the thesis")
     ball: BallConfig = section()
     floor: FloorConfig = section()
     geometry: GeometryConfig = section()

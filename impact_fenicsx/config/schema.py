@@ -59,7 +59,7 @@ class Ref:
 
 @dataclass(frozen=True)
 class Spec:
-    """Kind, default and allowed values of one key."""
+    """Kind, default and allowed values of one key, and its unit and meaning (docs/scene-keys.md)."""
 
     kind: str
     default: Any = None  # a value, None (optional / derived later), or a callable(values) -> value
@@ -69,6 +69,8 @@ class Spec:
     le: float | Ref | None = None
     choices: tuple = ()  # allowed values (allowed items for STR_LIST)
     nonempty: bool = False
+    unit: str = ""  # SI unit of a number ("1": dimensionless), for docs/scene-keys.md (config/reference.py)
+    doc: str = ""  # what the key means, one sentence, for docs/scene-keys.md
 
 
 def key(kind: str, default: Any = None, **limits: Any) -> Any:
