@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..physics.materials import lame_from_young, young_from_lame
+from ..elastic_constants import bulk_modulus, lame_from_young, p_wave_speed, s_wave_speed, young_from_lame
 from .schema import (
     BOOL,
     FLOAT,
@@ -124,17 +124,17 @@ class BallConfig:
     @property
     def wave_speed(self) -> float:
         """Longitudinal (P) wave speed c_L = sqrt((lambda + 2 mu) / rho), m/s."""
-        return math.sqrt((self.lame_lambda + 2.0 * self.lame_mu) / self.density)
+        return p_wave_speed(self.lame_lambda, self.lame_mu, self.density)
 
     @property
     def shear_wave_speed(self) -> float:
         """Shear (S) wave speed c_T = sqrt(mu / rho), m/s."""
-        return math.sqrt(self.lame_mu / self.density)
+        return s_wave_speed(self.lame_mu, self.density)
 
     @property
     def bulk_modulus(self) -> float:
         """Bulk modulus K = lambda + 2/3 mu, Pa."""
-        return self.lame_lambda + 2.0 * self.lame_mu / 3.0
+        return bulk_modulus(self.lame_lambda, self.lame_mu)
 
     @property
     def mass(self) -> float:
