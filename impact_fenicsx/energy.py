@@ -19,9 +19,10 @@ class EnergyLedger:
     """The energy terms of a run (J).
 
     Args:
-        state_terms: {name: function returning the term now}; the first three of a body are summed, in
-            order, into its mechanical energy.
+        state_terms: {name: function returning the term now (J)}: kinetic, stored elastic and body-force
+            potential of every body, all summed, in this order, into the mechanical energy.
         dissipated: the names of the accumulated dissipation terms, in the order they are summed.
+        works: the names of the accumulated works done on the bodies (subtracted in the balance).
     """
 
     def __init__(self, state_terms: dict[str, Callable[[], float]], dissipated: tuple[str, ...] = ("viscous",),
