@@ -323,7 +323,7 @@ class NewtonConfig:
 class OutputConfig:
     """[output]: what is written, how often, and where."""
 
-    xdmf: bool = key(BOOL, False, doc="write fields.xdmf (+ .h5; floor.xdmf for a deformable floor) for ParaView")
+    xdmf: bool = key(BOOL, True, doc="write fields.xdmf (+ .h5; floor.xdmf for a deformable floor) for ParaView")
     every: int | None = key(INT, None, ge=1, doc="steps between XDMF frames; default from output.frames_per_contact")
     history_every: int | None = key(INT, None, ge=1,
                                     doc="steps between history.csv rows; default from output.rows_per_contact")
@@ -613,6 +613,8 @@ THREE_D_REFUSED = (
      "the 3D contact acts on the nodes (contact.operator = 'lumped')"),
     ("stress.enabled", lambda v: bool(v["stress.enabled"]),
      "stress recovery is axisymmetric so far: set stress.enabled = false (fields.xdmf carries u and v in 3D)"),
+    ("mesh.degree", lambda v: v["mesh.degree"] != 1,
+     "the 3D ball is meshed with P1 tetrahedra so far: mesh.degree = 1"),
     ("solver.step", lambda v: v["solver.step"] == "newton",
      "the 3D step is its own active-set solver: solver.step = 'auto'"),
 )
@@ -747,9 +749,9 @@ RULES = (
 RULES = RULES + _three_d_rules()
 
 
-SECTIONS = {"ball": BallConfig, "floor": FloorConfig, "geometry": GeometryConfig, "mesh": MeshConfig, "time": TimeConfig,
-            "viscosity": ViscosityConfig, "contact": ContactConfig, "solver": SolverConfig, "newton": NewtonConfig,
-            "output": OutputConfig, "stress": StressConfig}
+SECTIONS = {"ball": BallConfig, "floor": FloorConfig, "geometry": GeometryConfig, "mesh": MeshConfig,
+            "time": TimeConfig, "viscosity": ViscosityConfig, "contact": ContactConfig, "solver": SolverConfig,
+            "newton": NewtonConfig, "output": OutputConfig, "stress": StressConfig}
 SCHEMA = Schema(Scene, SECTIONS, GROUPS, RULES)
 
 

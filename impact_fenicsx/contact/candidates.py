@@ -15,9 +15,10 @@ from . import ContactError
 
 
 class CandidateSet:
-    """The candidate nodes of a body's contact facets, in the order of their radius (then height).
+    """The candidate nodes of a body's contact facets, in the order of their radius (then height, x, y).
 
-    Attributes (identical on all ranks): n (count), r, z (reference coordinates, m); per rank: local_dofs
+    Attributes (identical on all ranks): n (count), r (distance from the z axis), z, x, y (reference
+    coordinates, m); per rank: local_dofs
     (owned vertical dofs) and slots (their global candidate numbers). Collective on comm.
 
     Args:
@@ -33,12 +34,17 @@ class CandidateSet:
         n_owned = V.dofmap.index_map.size_local * bs
         dofs = np.sort(dofs[dofs < n_owned]).astype(np.int32)
         xyz = V.tabulate_dof_coordinates()[dofs // bs]
-        mine = np.column_stack([xyz[:, 0], xyz[:, 1]])
+        if vertical == 1:  # the meridian plane: (r, z)
+            mine = np.column_stack([xyz[:, 0], xyz[:, 1], xyz[:, 0], np.zeros(len(dofs))])
+        else:  # 3D: r = the distance from the z axis, and the horizontal coordinates (x, y)
+            mine = np.column_stack([np.hypot(xyz[:, 0], xyz[:, 1]), xyz[:, 2], xyz[:, 0], xyz[:, 1]])
         everyone = self.comm.allgather(mine)
-        allrz = np.vstack(everyone) if everyone else np.zeros((0, 2))
-        order = np.lexsort((allrz[:, 1], allrz[:, 0]))
+        allrz = np.vstack(everyone) if everyone else np.zeros((0, 4))
+        order = np.lexsort((allrz[:, 3], allrz[:, 2], allrz[:, 1], allrz[:, 0]))
         self.r = allrz[order, 0].copy()
         self.z = allrz[order, 1].copy()
+        self.x = allrz[order, 2].copy()  # m, horizontal coordinates (x = r, y = 0 on the meridian plane)
+        self.y = allrz[order, 3].copy()
         self.n = len(self.r)
         if self.n == 0:
             raise ContactError("no candidate contact node: the CONTACT arc of the mesh is empty")

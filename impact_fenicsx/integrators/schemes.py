@@ -166,10 +166,9 @@ class ThesisTrapezoidal(Scheme):
         else:
             y.pointwiseMult(self.m, x)
 
-    def free_step(self, ksp: PETSc.KSP) -> PETSc.Vec:
-        """Eq. 4.3 without the contact force, solved for the increment dv = v_free - v^k:
-        S dv = h f - h K (u^k + h/2 v^k) - h D v^k (the same system; the small increment keeps the solver's
-        relative tolerance relative to the change, not to the rigid-body velocity)."""
+    def free_rhs(self) -> PETSc.Vec:
+        """The right-hand side of eq. 4.3 in the increment dv = v^{k+1} - v^k without the contact force,
+        rhs = h f - h K (u^k + h/2 v^k) - h D v^k (owned by the scheme)."""
         h = self.h
         self.tmp.waxpy(h / 2.0, self.v, self.u)
         self.K.mult(self.tmp, self.rhs)
@@ -179,6 +178,23 @@ class ThesisTrapezoidal(Scheme):
             self.rhs.axpy(-h, self.tmp)
         if self.f is not None:
             self.rhs.axpy(h, self.f)
+        return self.rhs
+
+    def accept_increment(self, dv: PETSc.Vec) -> None:
+        """Take the step's velocity increment dv (contact impulse included): v^{k+1} = v^k + dv, u^{k+1} = u^k +
+        h v^k + h/2 dv (eq. 2.20); dv is also the next step's initial guess."""
+        self.u.copy(self.u_old)
+        self.u.axpy(self.h, self.v)
+        self.u.axpy(self.h / 2.0, dv)
+        self.v.axpy(1.0, dv)
+        dv.copy(self.dv)
+
+    def free_step(self, ksp: PETSc.KSP) -> PETSc.Vec:
+        """Eq. 4.3 without the contact force, solved for the increment dv = v_free - v^k:
+        S dv = h f - h K (u^k + h/2 v^k) - h D v^k (the same system; the small increment keeps the solver's
+        relative tolerance relative to the change, not to the rigid-body velocity)."""
+        h = self.h
+        self.free_rhs()
         ksp.solve(self.rhs, self.dv)
         self.v_free.waxpy(1.0, self.dv, self.v)
         # u_free = u + h/2 (v + v_free)   (eq. 2.20)

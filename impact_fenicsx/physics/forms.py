@@ -4,8 +4,9 @@ M (mass, eq. 3.1), K (stiffness, the thesis's A, eq. 3.2 with 2.30), D (Kelvin-V
 4.3; Lysmer-Kuhlemeyer dashpots on an absorbing boundary), the lumped masses (row sum for P1, diagonal scaling
 for P2, and the redistributed one with massless contact nodes of Khenous, Laborde and Renard 2008), the
 gravity load and the boundary weights of the contact operator B (eq. 3.3). Every volume form carries the
-kinematics' weight 2 pi r, so the matrices are those of the 3-D body. The axis condition u_r = 0 (eq. 2.27)
-is applied by zeroing its rows and columns (diagonal 0 in M, K, D; a system matrix gets a unit diagonal there).
+kinematics' weight (2 pi r on the meridian plane, 1 in 3D: geometry/kinematics.py), so the matrices are those
+of the 3-D body either way. The axis condition u_r = 0 (eq. 2.27) and the 3D symmetry planes are applied by
+zeroing their rows and columns (diagonal 0 in M, K, D; a system matrix gets a unit diagonal there).
 """
 
 from __future__ import annotations
@@ -16,12 +17,19 @@ from dolfinx import fem
 from dolfinx.fem import petsc as fem_petsc
 from petsc4py import PETSc
 
-from ..geometry.kinematics import TWO_PI, quadrature_degree, radial_coordinate, strain, stress, volume_measure
+from ..geometry.kinematics import TWO_PI, kinematics_for, quadrature_degree, radial_coordinate, stress, volume_measure
 
 
 def vector_space(msh, degree: int) -> fem.FunctionSpace:
-    """Continuous Lagrange space of (u_r, u_z), degree 1 (the thesis's P1) or 2."""
-    return fem.functionspace(msh, ("Lagrange", degree, (2,)))
+    """Continuous Lagrange space of (u_r, u_z) on the meridian plane or (u_x, u_y, u_z) in 3D, degree 1 (the
+    thesis's P1) or 2."""
+    return fem.functionspace(msh, ("Lagrange", degree, (kinematics_for(msh).block_size,)))
+
+
+def symmetry_condition(V: fem.FunctionSpace, facets: np.ndarray, component: int) -> fem.DirichletBC:
+    """u . n = 0 on a symmetry plane of the 3D model: u_y = 0 on y = 0 (component 1), u_x = 0 on x = 0 (0)."""
+    dofs = fem.locate_dofs_topological(V.sub(component), V.mesh.topology.dim - 1, facets)
+    return fem.dirichletbc(PETSc.ScalarType(0.0), dofs, V.sub(component))
 
 
 def axis_condition(V: fem.FunctionSpace, axis_facets: np.ndarray) -> fem.DirichletBC:
@@ -33,7 +41,7 @@ def axis_condition(V: fem.FunctionSpace, axis_facets: np.ndarray) -> fem.Dirichl
 def clamp_condition(V: fem.FunctionSpace, facets: np.ndarray) -> fem.DirichletBC:
     """u = 0 on the given facets (a floor clamped at its bottom face)."""
     dofs = fem.locate_dofs_topological(V, V.mesh.topology.dim - 1, facets)
-    return fem.dirichletbc(np.zeros(2, dtype=PETSc.ScalarType), dofs, V)
+    return fem.dirichletbc(np.zeros(V.dofmap.index_map_bs, dtype=PETSc.ScalarType), dofs, V)
 
 
 def element_degree(V) -> int:
@@ -52,19 +60,20 @@ def _c(V, value: float) -> fem.Constant:
 
 
 def mass_form(V, density: float) -> fem.Form:
-    """Consistent mass M_ij = 2 pi int rho phi_i . phi_j r dr dz (thesis eq. 3.1)."""
+    """Consistent mass M_ij = 2 pi int rho phi_i . phi_j r dr dz (thesis eq. 3.1; int rho phi_i . phi_j dV in
+    3D)."""
     u, w = ufl.TrialFunction(V), ufl.TestFunction(V)
-    r = radial_coordinate(V.mesh)
-    return fem.form(TWO_PI * _c(V, density) * ufl.dot(u, w) * r * measure(V))
+    kin = kinematics_for(V.mesh)
+    return fem.form(kin.weight * _c(V, density) * ufl.dot(u, w) * measure(V))
 
 
 def elastic_form(V, lmbda: float, mu: float) -> fem.Form:
     """Bilinear form 2 pi int sigma(u) : eps(w) r dr dz: stiffness K (eqs. 3.2, 2.30) or, with the viscosity
     parameters lambda_v, mu_v in place of the Lame parameters, the Kelvin-Voigt damping D (eq. 1.25)."""
     u, w = ufl.TrialFunction(V), ufl.TestFunction(V)
-    r = radial_coordinate(V.mesh)
-    sigma = stress(strain(u, r), _c(V, lmbda), _c(V, mu))
-    return fem.form(TWO_PI * ufl.inner(sigma, strain(w, r)) * r * measure(V))
+    kin = kinematics_for(V.mesh)
+    sigma = stress(kin.strain(u), _c(V, lmbda), _c(V, mu))
+    return fem.form(kin.weight * ufl.inner(sigma, kin.strain(w)) * measure(V))
 
 
 def combined_form(V, density: float, mass_factor: float, lmbda: float, mu: float) -> fem.Form:
@@ -75,11 +84,11 @@ def combined_form(V, density: float, mass_factor: float, lmbda: float, mu: float
     directly gives a fresh matrix (and PETSc's copies of BAIJ matrices multiply about 2x slower here).
     """
     u, w = ufl.TrialFunction(V), ufl.TestFunction(V)
-    r = radial_coordinate(V.mesh)
-    integrand = ufl.inner(stress(strain(u, r), _c(V, lmbda), _c(V, mu)), strain(w, r))
+    kin = kinematics_for(V.mesh)
+    integrand = ufl.inner(stress(kin.strain(u), _c(V, lmbda), _c(V, mu)), kin.strain(w))
     if mass_factor != 0.0:
         integrand = integrand + _c(V, mass_factor * density) * ufl.dot(u, w)
-    return fem.form(TWO_PI * integrand * r * measure(V))
+    return fem.form(kin.weight * integrand * measure(V))
 
 
 def dashpot_form(V, facet_tags, tags, density: float, p_speed: float, s_speed: float) -> fem.Form:
@@ -88,19 +97,19 @@ def dashpot_form(V, facet_tags, tags, density: float, p_speed: float, s_speed: f
     A plane wave hitting the boundary at normal incidence leaves without reflection."""
     u, w = ufl.TrialFunction(V), ufl.TestFunction(V)
     n = ufl.FacetNormal(V.mesh)
-    r = radial_coordinate(V.mesh)
+    weight = kinematics_for(V.mesh).weight
     ds = ufl.Measure("ds", domain=V.mesh, subdomain_data=facet_tags,
                      metadata={"quadrature_degree": quadrature_degree(element_degree(V))})
     un, wn = ufl.dot(u, n), ufl.dot(w, n)
     ut, wt = u - un * n, w - wn * n
     integrand = _c(V, density * p_speed) * un * wn + _c(V, density * s_speed) * ufl.dot(ut, wt)
-    return fem.form(TWO_PI * integrand * r * sum((ds(int(t)) for t in tags[1:]), ds(int(tags[0]))))
+    return fem.form(weight * integrand * sum((ds(int(t)) for t in tags[1:]), ds(int(tags[0]))))
 
 
 def assemble_matrix(form: fem.Form, bcs, diagonal: float = 0.0) -> PETSc.Mat:
     """Assemble a bilinear form with the Dirichlet rows and columns zeroed (their diagonal set to `diagonal`).
 
-    Returned in PETSc's block format (BAIJ, 2x2 blocks of (u_r, u_z)): its products and LU solves are two to
+    Returned in PETSc's block format (BAIJ, blocks of the node's dofs): its products and LU solves are two to
     five times faster than AIJ's here (measured on the thesis mesh, see benchmarks/).
     """
     A = fem_petsc.assemble_matrix(form, bcs=bcs, diagonal=diagonal)
@@ -141,17 +150,18 @@ def lumped_mass(V, density: float, massless_dofs: np.ndarray, bcs) -> PETSc.Vec:
 def _redistributed_row_sum(V, density, massless_dofs, bcs) -> PETSc.Vec:
     msh = V.mesh
     dx = measure(V)
-    r = radial_coordinate(msh)
+    kin = kinematics_for(msh)
+    bs = kin.block_size
     Q = fem.functionspace(msh, ("Lagrange", 1))
     chi = fem.Function(Q)
-    nodes = np.unique(np.asarray(massless_dofs, dtype=np.int64) // 2)
+    nodes = np.unique(np.asarray(massless_dofs, dtype=np.int64) // bs)
     chi.x.array[nodes.astype(np.int32)] = 1.0  # owned nodes only; ghosts follow
     chi.x.scatter_forward()
 
     DG0 = fem.functionspace(msh, ("DG", 0))
     q = ufl.TestFunction(DG0)
-    cell_mass = assemble_vector(fem.form(TWO_PI * density * r * q * dx))
-    kept_mass = assemble_vector(fem.form(TWO_PI * density * (1.0 - chi) * r * q * dx))
+    cell_mass = assemble_vector(fem.form(kin.weight * density * q * dx))
+    kept_mass = assemble_vector(fem.form(kin.weight * density * (1.0 - chi) * q * dx))
     ratio = fem.Function(DG0)
     n = DG0.dofmap.index_map.size_local
     with cell_mass.localForm() as cm, kept_mass.localForm() as km:
@@ -163,9 +173,9 @@ def _redistributed_row_sum(V, density, massless_dofs, bcs) -> PETSc.Vec:
     kept_mass.destroy()
 
     w = ufl.TestFunction(V)
-    ones = ufl.as_vector((1.0, 1.0))
-    m = assemble_vector(fem.form(TWO_PI * density * ratio * ufl.dot(ones, w) * r * dx))
-    keep = 1.0 - np.repeat(chi.x.array[: V.dofmap.index_map.size_local], 2)
+    ones = ufl.as_vector((1.0,) * bs)
+    m = assemble_vector(fem.form(kin.weight * density * ratio * ufl.dot(ones, w) * dx))
+    keep = 1.0 - np.repeat(chi.x.array[: V.dofmap.index_map.size_local], bs)
     m.array[:] *= keep
     fem_petsc.set_bc(m, bcs)  # the axis u_r dofs carry no mass (they do not move)
     return m
@@ -194,7 +204,7 @@ def _redistributed_hrz(V, density, massless_dofs, bcs) -> PETSc.Vec:
     # massless contact nodes: their shares go to the cell's other nodes, in proportion
     dofmap = V.dofmap.list[:n_cells]  # node (block) indices, local
     chi = fem.Function(Q)
-    nodes = np.unique(np.asarray(massless_dofs, dtype=np.int64) // 2).astype(np.int32)
+    nodes = np.unique(np.asarray(massless_dofs, dtype=np.int64) // V.dofmap.index_map_bs).astype(np.int32)
     chi.x.array[nodes] = 1.0
     chi.x.scatter_forward()
     c = chi.x.array[Q.dofmap.list[:n_cells]]  # (cells, dofs), V and Q number the nodes alike
@@ -212,15 +222,16 @@ def _redistributed_hrz(V, density, massless_dofs, bcs) -> PETSc.Vec:
     vec.scatter_reverse(la.InsertMode.add)
     holder = fem.Function(V)  # kept alive while its vector is copied
     m = holder.x.petsc_vec.copy()
-    m.array[:] = np.repeat(vec.array[: imap.size_local], 2)
+    m.array[:] = np.repeat(vec.array[: imap.size_local], V.dofmap.index_map_bs)
     fem_petsc.set_bc(m, bcs)
     return m
 
 
 def vertical_unit_field(V) -> PETSc.Vec:
-    """The nodal vector e_z (0 for u_r dofs, 1 for u_z dofs): rigid vertical translation by 1 m."""
+    """The nodal vector e_z (1 for the u_z dofs, 0 for the others): rigid vertical translation by 1 m."""
+    kin = kinematics_for(V.mesh)
     e = fem.Function(V)
-    e.x.array[1::2] = 1.0
+    e.x.array[kin.vertical::kin.block_size] = 1.0
     vec = e.x.petsc_vec.copy()
     return vec
 
@@ -233,8 +244,8 @@ def boundary_weights(V, facet_tags, tag: int) -> PETSc.Vec:
     ds = ufl.Measure("ds", domain=V.mesh, subdomain_data=facet_tags,
                      metadata={"quadrature_degree": quadrature_degree(element_degree(V))})
     w = ufl.TestFunction(V)
-    r = radial_coordinate(V.mesh)
-    return assemble_vector(fem.form(TWO_PI * w[1] * r * ds(int(tag))))
+    kin = kinematics_for(V.mesh)
+    return assemble_vector(fem.form(kin.weight * w[kin.vertical] * ds(int(tag))))
 
 
 def consistent_contact_rows(V, facet_tags, tag: int, cand, bcs) -> np.ndarray:

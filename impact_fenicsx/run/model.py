@@ -15,7 +15,7 @@ from ..contact import ContactError
 from ..contact.candidates import CandidateSet
 from ..contact.pair import BallSide, ContactPair
 from ..contact.surfaces import FloorSurface, RigidPlane
-from ..geometry.kinematics import Axisymmetric
+from ..geometry.kinematics import finish_rigid_body_motion, kinematics_for, mirror_images, rigid_body_motion
 from ..geometry.mesh import (
     FloorMeshParameters,
     FloorSphereMeshParameters,
@@ -42,7 +42,7 @@ class Body:
     def __init__(self, name: str, prefix: str, msh, facet_tags, V, bcs, material):
         self.name, self.prefix = name, prefix
         self.msh, self.facet_tags = msh, facet_tags
-        self.kin = Axisymmetric(msh)
+        self.kin = kinematics_for(msh)
         self.V, self.bcs, self.material = V, bcs, material
         self.K = self.D = self.scheme = self.f = None
         self.ez = self.mz = None
@@ -51,6 +51,7 @@ class Body:
         self.damping_term = "viscous"  # the ledger term its damping D dissipates into
         self.mass = 0.0
         self.ndofs = V.dofmap.index_map.size_global * V.dofmap.index_map_bs
+        self._nodal_mass = None
 
     def assemble(self, scheme_name: str, h: float, massless_dofs: np.ndarray, gravity: float,
                  dashpots: PETSc.Mat | None = None) -> None:
@@ -110,7 +111,32 @@ class Body:
 
     def owned_node_coordinates(self) -> np.ndarray:
         n = self.V.dofmap.index_map.size_local
-        return np.ascontiguousarray(self.V.tabulate_dof_coordinates()[:n, :2])
+        return np.ascontiguousarray(self.V.tabulate_dof_coordinates()[:n, :self.kin.block_size])
+
+    def rigid_body_motion(self, symmetry: str | None) -> dict:
+        """The whole ball's velocity (m/s), angular velocity (rad/s) about its centre of mass, momentum and
+        angular momentum, from the modelled part of a 3D body mirrored by its symmetry planes (see
+        geometry/kinematics.py rigid_body_motion). Collective."""
+        from mpi4py import MPI
+
+        n, bs = self.V.dofmap.index_map.size_local, self.kin.block_size
+        if bs != 3:
+            raise ValueError("rigid_body_motion is the 3D body's")
+        # reference positions: the linear theory conserves sum_i X_i x (M v)_i (its rotations are the kernel of K)
+        pos = self.owned_node_coordinates()
+        self.scheme.mass_mult(self.scheme.v, self.scheme.tmp)
+        p = self.scheme.tmp.array_r.reshape(n, 3).copy()
+        if self._nodal_mass is None:
+            ones = self.scheme.v.duplicate()
+            ones.set(1.0)
+            self.scheme.mass_mult(ones, self.scheme.tmp)
+            # lumped nodal mass (row sums); a symmetry dof carries no mass in M: take the node's largest
+            self._nodal_mass = self.scheme.tmp.array_r.reshape(n, 3).max(axis=1).copy()
+            ones.destroy()
+        parts = rigid_body_motion(pos, p, self._nodal_mass)
+        comm = self.msh.comm
+        reduced = {k: comm.allreduce(v, op=MPI.SUM) for k, v in parts.items()}
+        return finish_rigid_body_motion(reduced, mirror_images(symmetry))
 
     def destroy(self) -> None:
         if self.plastic is not None:
@@ -233,3 +259,43 @@ def rigid_translation(body: Body, speed: float) -> None:
     """Initial state: rigid translation towards the floor at `speed` (m/s)."""
     body.scheme.v.axpy(-speed, body.ez)
 
+
+
+def build_ball_3d(scene, plan, comm, timers, register):
+    """The 3D ball (geometry.kinematics = "3d"): the tetrahedral mesh of the full, half or quarter ball
+    (geometry/mesh3d.py, cached), its space, the symmetry conditions u . n = 0 on the symmetry planes, the
+    candidates (the nodes of the spherical cap about the south pole out to the candidate radius) and the
+    operators. Collective. Returns (body, candidates, mesh parameters, generated)."""
+    from ..geometry.mesh3d import Mesh3DParameters, Tag3D, load_mesh3d
+
+    b = scene.ball
+    sym = scene.symmetry
+    with timers.phase("mesh"):
+        params = Mesh3DParameters(b.radius, scene.mesh.size_contact, scene.mesh.size_far, plan.refine_radius,
+                                  plan.candidate_radius, sym)
+        msh, _, facet_tags, generated = load_mesh3d(params, comm)
+    with timers.phase("assembly"):
+        V = forms.vector_space(msh, scene.mesh.degree)
+        bcs = []
+        if sym in ("half", "quarter"):
+            bcs.append(forms.symmetry_condition(V, facet_tags.find(Tag3D.SYM_Y), 1))
+        if sym == "quarter":
+            bcs.append(forms.symmetry_condition(V, facet_tags.find(Tag3D.SYM_X), 0))
+        body = Body("ball", "", msh, facet_tags, V, bcs, ball_material(scene))
+        register(body)
+        cand = CandidateSet(V, facet_tags.find(Tag3D.CONTACT), body.kin.vertical)
+        body.assemble(scene.contact.scheme, plan.dt, cand.local_dofs, scene.gravity)
+    return body, cand, params, generated
+
+
+def build_contact_3d(scene, ball: Body, cand: CandidateSet, timers) -> tuple[ContactPair, np.ndarray]:
+    """The 3D pair: the ball's candidate nodes against the rigid plane z = -R (normal e_z; the tangential
+    directions e_x, e_y carry no force without friction), and the lumped surface weights w_i (m^2)."""
+    from ..geometry.mesh3d import Tag3D
+
+    with timers.phase("contact_setup"):
+        pair = ContactPair(cand, RigidPlane(-scene.ball.radius), [BallSide(cand)])
+        w = forms.boundary_weights(ball.V, ball.facet_tags, Tag3D.CONTACT)
+        weights = cand.gather(w.array).copy()
+        w.destroy()
+    return pair, weights

@@ -28,7 +28,7 @@ from ..errors import InstabilityError
 from ..solve.ksp import OptionsScope
 from ..solve.linear import LinearStep
 from ..solve.newton import NewtonStep
-from .model import build_ball, build_contact, build_floor, rigid_translation
+from .model import build_ball, build_ball_3d, build_contact, build_contact_3d, build_floor, rigid_translation
 from .plan import plan_run
 from .timing import Timers
 
@@ -97,6 +97,36 @@ class LoopState:
     impacts: list = field(default_factory=list)  # the records of the finished impacts
 
 
+class _OutsideNodes:
+    """The 3D contact certificate beyond the candidate set: the ball's surface nodes that are not candidates
+    must stay above the floor (a node outside the set that reached it would carry no force). Collective."""
+
+    def __init__(self, ball, cand):
+        from dolfinx import fem
+
+        from ..geometry.mesh3d import Tag3D
+
+        V = ball.V
+        bs = V.dofmap.index_map_bs
+        dofs = fem.locate_dofs_topological(V.sub(ball.kin.vertical), V.mesh.topology.dim - 1,
+                                           ball.facet_tags.find(Tag3D.SURFACE))
+        n_owned = V.dofmap.index_map.size_local * bs
+        dofs = np.setdiff1d(dofs[dofs < n_owned], cand.local_dofs).astype(np.int32)
+        self.dofs = dofs
+        self.z = V.tabulate_dof_coordinates()[dofs // bs, 2] if dofs.size else np.zeros(0)
+        self.comm = V.mesh.comm
+
+    def check(self, ball, k: int, t: float, scene) -> None:
+        floor = -scene.ball.radius
+        local = float((self.z + ball.scheme.u.array_r[self.dofs]).min(initial=np.inf)) - floor
+        lowest = self.comm.allreduce(local, op=MPI.MIN)
+        if lowest < 0.0:
+            raise ContactError(
+                f"a surface node outside the contact candidates reached the floor at step {k} (t = {t:.4e} s, "
+                f"{-lowest:.3e} m below it): the contact outgrew the candidate cap. Raise "
+                f"contact.candidate_factor (now {scene.contact.candidate_factor})")
+
+
 class ImpactSimulation:
     """A ball striking the floor (thesis ch. 2-4). Collective on comm.
 
@@ -131,30 +161,45 @@ class ImpactSimulation:
         """Build the model, the step solver and the ledger. Collective; on failure, destroy() frees what was
         built."""
         sc, plan, comm = self.scene, self.plan, self.comm
-        ball, self.cand, self.mesh_parameters, self.mesh_generated = build_ball(sc, plan, comm, self.timers,
-                                                                                 self.bodies.append)
+        self.kinematics, self.symmetry = sc.kinematics, sc.symmetry
+        # the 3D model may be a half or a quarter of the ball: forces, energies and mass are the whole ball's
+        self.copies = sc.symmetry_copies
+        build = build_ball_3d if self.kinematics == "3d" else build_ball
+        ball, self.cand, self.mesh_parameters, self.mesh_generated = build(sc, plan, comm, self.timers,
+                                                                            self.bodies.append)
         self.ball = ball
         self.floor = floor_surface = None
         if sc.floor.deformable:
             self.floor, floor_surface, self.floor_mesh_parameters = build_floor(sc, plan, comm, self.timers,
                                                                                 self.cand, self.bodies.append)
-        self.pair, self.weights = build_contact(sc, ball, self.cand, self.timers, floor_surface)
+        if self.kinematics == "3d":
+            self.pair, self.weights = build_contact_3d(sc, ball, self.cand, self.timers)
+        else:
+            self.pair, self.weights = build_contact(sc, ball, self.cand, self.timers, floor_surface)
         linear = all(b.material.linear for b in self.bodies)
         self.newton = sc.solver.step == "newton" or (sc.solver.step == "auto" and not linear)
         with self.timers.phase("contact_setup"):
-            if self.newton:
+            if self.kinematics == "3d":
+                from ..solve.active_set import ActiveSetStep
+
+                given = sc._raw.get("solver", {}) if isinstance(sc._raw, dict) else {}
+                defaults = tuple(k for k in ("ksp_type", "pc_type") if k not in given)
+                self.solver = ActiveSetStep(self.bodies, self.pair, sc.contact, sc.solver, comm, self.scope,
+                                            self.timers, defaults)
+                self._outside = _OutsideNodes(ball, self.cand)
+            elif self.newton:
                 self.solver = NewtonStep(self.bodies, self.pair, sc, comm, self.scope, self.timers)
                 self.solver.set_force_scale(plan.hertz["max_contact_force"] if plan.hertz
                                             else ball.mass * max(sc.gravity, 1e-30))
             else:
                 self.solver = LinearStep(self.bodies, self.pair, sc, comm, self.scope, self.timers)
         side = self.pair.sides[0]
-        self.force_weights = side.force_weights()  # total upward force = force_weights . lambda
+        self.force_weights = side.force_weights() * self.copies  # total upward force = force_weights . lambda
         # what monitors read as nodal forces (N): the LCP unknowns, or for the consistent operator the
         # pressures times the lumped areas
         self._force_scale = None if side.lumped else self.weights
         self.ndofs = sum(b.ndofs for b in self.bodies)
-        self.mass = ball.mass
+        self.mass = ball.mass * self.copies
         self.plastic = any(b.plastic is not None for b in self.bodies)
         self.ball_plastic = ball.plastic is not None
         self.floor_plastic = self.floor is not None and self.floor.plastic is not None
@@ -163,6 +208,8 @@ class ImpactSimulation:
             + (("absorbed",) if self.floor is not None and self.floor.dashpots is not None else ())
         works = ("contact_work", "relaunch_work") if sc.ball.impacts > 1 else ("contact_work",)
         terms = {"kinetic": ball.kinetic_energy, "elastic": ball.elastic_energy, "potential": ball.potential_energy}
+        if self.copies != 1:  # the ledger is the whole ball's
+            terms = {k: (lambda f=f, c=self.copies: c * f()) for k, f in terms.items()}
         if self.floor is not None:
             terms.update({"floor_kinetic": self.floor.kinetic_energy, "floor_elastic": self.floor.elastic_energy})
         self.ledger = EnergyLedger(terms, dissipated, works)
@@ -174,7 +221,7 @@ class ImpactSimulation:
         # initial state: rigid translation towards the floor, touching it at the south pole
         rigid_translation(ball, plan.impact_speed)
         # energies are judged relative to the initial energy, or for a ball at rest to m g size_contact
-        self.energy_initial = self.ledger.start(ball.mass * max(sc.gravity, 1e-30) * sc.mesh.size_contact)
+        self.energy_initial = self.ledger.start(self.mass * max(sc.gravity, 1e-30) * sc.mesh.size_contact)
 
     # -- views kept for tests and tools -----------------------------------------------------------------
     @property
@@ -265,15 +312,23 @@ class ImpactSimulation:
                 st.lcp_iterations += res.lcp_iterations
                 st.lcp_solves += 1
             active = np.flatnonzero(lam_new > 0.0)
-            ledger.add("contact_work", res.contact_work)
+            ledger.add("contact_work", self.copies * res.contact_work)
             for body in self.bodies:
-                ledger.add(body.damping_term, body.scheme.viscous_power_step(body.scheme.u_old))
+                ledger.add(body.damping_term, self.copies * body.scheme.viscous_power_step(body.scheme.u_old))
             if self.ball_plastic:
-                ledger.add("plastic", res.plastic_work)
+                ledger.add("plastic", self.copies * res.plastic_work)
             if self.floor_plastic:
                 ledger.add("floor_plastic", res.floor_plastic_work)
             force = float(lam_new @ self.force_weights)
-            if active.size:
+            if active.size and self.kinematics == "3d":
+                st.had_contact = True
+                # the contact radius of the patch's area (sum of the active nodes' lumped areas)
+                radius = math.sqrt(self.copies * float(self.weights[active].sum()) / math.pi)
+                st.max_radius = max(st.max_radius, radius)
+                if force > st.max_force:
+                    st.max_force, st.max_force_time = force, t
+                self._outside.check(ball, k, t, sc)
+            elif active.size:
                 st.had_contact = True
                 if active[-1] == n - 1:
                     raise ContactError(
@@ -519,6 +574,7 @@ class ImpactSimulation:
             "refine_radius": self.plan.refine_radius,
             "candidate_radius": self.plan.candidate_radius,
         }
+        out.update(self._kinematics_summary())
         if ball.plastic is not None:
             field = ball.plastic
             out.update({
@@ -562,9 +618,36 @@ class ImpactSimulation:
         out["warnings"] = self.warnings
         return out
 
+    def _kinematics_summary(self) -> dict:
+        """The model (kinematics, symmetry, dofs) and the ball's rigid motion at the end (vectors, SI units):
+        the centre of mass velocity and the angular velocity about the centre of mass. Collective."""
+        out = {"kinematics": self.kinematics, "kinematics_reason": self.scene.kinematics_reason,
+               "symmetry": self.symmetry, "dofs": self.ndofs}
+        if self.kinematics == "3d":
+            motion = self.ball.rigid_body_motion(self.symmetry)
+            out["velocity_final"] = [float(c) for c in motion["velocity"]]
+            out["angular_velocity_final"] = [float(c) for c in motion["angular_velocity"]]
+        else:  # a body of revolution moves along its axis and does not turn
+            out["velocity_final"] = [0.0, 0.0, float(self.ball.mean_vertical_velocity())]
+            out["angular_velocity_final"] = [0.0, 0.0, 0.0]
+        return out
+
     def _solver_summary(self) -> dict:
         """What the step solver reports: its kind, KSP, LCP or Newton counts."""
         r = self.state
+        if self.kinematics == "3d":
+            sv = self.solver
+            return {
+                "step_solver": "active_set",
+                "contact_solver": "primal_dual_active_set",
+                "ksp": f"{sv.ksp_type}/{sv.pc_type}",
+                "ksp_iterations": r.ksp_iterations,
+                "ksp_iterations_per_solve": sv.ksp_iterations / max(sv.solves, 1),
+                "linear_solves": sv.solves,
+                "pc_setup_wall_time": sv.pc_setup_time,
+                "lcp_solves": r.lcp_solves,
+                "lcp_iterations": r.lcp_iterations,
+            }
         if self.newton:
             ksp = self.solver.ksp
             return {

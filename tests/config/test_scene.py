@@ -60,7 +60,7 @@ def test_defaults_from_minimal_file(tmp_path):
     assert (k.ksp_type, k.pc_type, k.rtol, k.atol, k.max_it) == ("preonly", "lu", 1e-10, 1e-50, 10000)
     assert k.petsc_options()["step_ksp_type"] == "preonly"
     o = s.output
-    assert (o.xdmf, o.every, o.history_every, o.fields, o.report) == (False, None, None, (), False)
+    assert (o.xdmf, o.every, o.history_every, o.fields, o.report) == (True, None, None, (), False)
     assert (o.frames_per_contact, o.rows_per_contact) == (100, 1000)
     assert (o.checkpoint_every, o.directory) == (None, "runs/tiny")
     assert (s.stress.enabled, s.stress.recovery, s.stress.every) == (False, "quadrature", 10)
@@ -493,8 +493,8 @@ def test_to_dict_round_trip(data):
     assert scene_from_dict(tomllib.loads(s.to_toml())) == s
     assert tomllib.loads(s.to_toml()) == d
     assert None not in [v for table in d.values() if isinstance(table, dict) for v in table.values()]
-    assert set(d) == {"name", "description", "gravity", "ball", "floor", "mesh", "time", "viscosity", "contact",
-                      "solver", "newton", "output", "stress"}
+    assert set(d) == {"name", "description", "gravity", "ball", "floor", "geometry", "mesh", "time", "viscosity",
+                      "contact", "solver", "newton", "output", "stress"}
 
 
 def test_to_dict_keeps_the_material_form_given():

@@ -1,0 +1,354 @@
+"""The distributed contact step of the 3D model: a bound-constrained step solved by a primal-dual active set,
+each linear solve a projected CG with GAMG (options prefix `step_`).
+
+With an impulse scheme (integrators/schemes.py: `thesis` or `redistributed`) the step's unknown is the velocity
+increment x = v^{k+1} - v^k, and the contact impulse h lambda acts on the vertical dofs of the candidate nodes:
+
+    S x = b + h G^T lambda,     u^{k+1} = u^k + h v^k + h/2 x,
+    0 <= lambda  _|_  g = phi0 + G u^{k+1} >= 0,
+
+b the free step's right-hand side (eq. 4.3 without contact). g >= 0 is the bound x_i >= l_i = -2/h (phi0_i +
+(u^k + h v^k)_i) on each candidate's vertical dof, so the step is the bound-constrained quadratic programme
+min 1/2 x^T S x - b^T x over those bounds (S is symmetric positive definite). The primal-dual active set
+method (Hintermueller, Ito and Kunisch 2002, SIAM J. Optim. 13) guesses the set A of the bounds that hold with
+equality, solves S x = b with x_A = l_A, reads the multipliers mu = (S x - b)_A = h lambda_A, and updates
+A = {mu > 0} u {x < l} until A repeats; it converges in a few iterations from the last step's set.
+
+Each solve is CG on the projected operator P S P + (I - P) (P zeroes the rows and columns of A), preconditioned by
+P B P + (I - P) with B the GAMG (or any PC) of S, built once: neither a Delassus matrix nor a factorisation is held,
+and the only replicated arrays are the candidates' values (one Allreduce a solve). Collective.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+from dolfinx import fem
+from petsc4py import PETSc
+
+from ..contact import ContactError
+from ..errors import InstabilityError
+from .ksp import check_ksp, reason_name
+from .linear import StepResult
+
+log = logging.getLogger(__name__)
+
+
+def rigid_body_modes(V: fem.FunctionSpace) -> PETSc.NullSpace:
+    """The six rigid-body modes of a 3D displacement space (three translations, three rotations about the
+    origin), orthonormalised: GAMG's near-nullspace for elasticity (MatSetNearNullSpace). Collective."""
+    n = V.dofmap.index_map.size_local
+    bs = V.dofmap.index_map_bs
+    if bs != 3:
+        raise ValueError(f"rigid-body modes are built for 3D spaces (block size 3), not block size {bs}")
+    x = V.tabulate_dof_coordinates()[:n]
+    holder = fem.Function(V)
+    modes = [holder.x.petsc_vec.copy() for _ in range(6)]
+    for k in range(3):  # translations e_k
+        a = np.zeros((n, 3))
+        a[:, k] = 1.0
+        modes[k].array[:] = a.ravel()
+    # rotations about e_x, e_y, e_z: w x x
+    for k, w in enumerate(np.eye(3)):
+        modes[3 + k].array[:] = np.cross(w, x).ravel()
+    # modified Gram-Schmidt in the PETSc inner product
+    for i, m in enumerate(modes):
+        for prev in modes[:i]:
+            m.axpy(-m.dot(prev), prev)
+        m.normalize()
+    ns = PETSc.NullSpace().create(vectors=modes, comm=V.mesh.comm)
+    for m in modes:
+        m.destroy()
+    return ns
+
+
+class _Projected:
+    """The operator P S P + (I - P) of a fixed set (python MATSHELL context); `keep` is 1 on free dofs."""
+
+    def __init__(self, S: PETSc.Mat, keep: PETSc.Vec, fixed: PETSc.Vec):
+        self.S, self.keep, self.fixed = S, keep, fixed
+        self.t = keep.duplicate()
+        self.t2 = keep.duplicate()
+
+    def mult(self, mat, x, y):
+        self.t.pointwiseMult(x, self.keep)
+        self.S.mult(self.t, y)
+        y.pointwiseMult(y, self.keep)
+        self.t2.pointwiseMult(x, self.fixed)
+        y.axpy(1.0, self.t2)
+
+    def release(self):  # not `destroy`: petsc4py calls a context's destroy(obj) itself
+        self.t.destroy()
+        self.t2.destroy()
+
+
+class _ProjectedPC:
+    """The preconditioner P B P + (I - P), B a PC of S set up once (python PCSHELL context)."""
+
+    def __init__(self, inner: PETSc.PC, keep: PETSc.Vec, fixed: PETSc.Vec):
+        self.inner, self.keep, self.fixed = inner, keep, fixed
+        self.t = keep.duplicate()
+        self.t2 = keep.duplicate()
+
+    def apply(self, pc, x, y):
+        self.t.pointwiseMult(x, self.keep)
+        self.inner.apply(self.t, y)
+        y.pointwiseMult(y, self.keep)
+        self.t2.pointwiseMult(x, self.fixed)
+        y.axpy(1.0, self.t2)
+
+    def release(self):  # not `destroy`: petsc4py calls a context's destroy(obj) itself
+        self.t.destroy()
+        self.t2.destroy()
+
+
+class ActiveSetStep:
+    """The 3D frictionless step of one body against the rigid plane, by primal-dual active set + projected CG.
+
+    Args:
+        bodies: [the ball] (run/model.py Body with an impulse scheme); pair: the ContactPair (its candidate set's
+        `local_dofs` are the owned vertical dofs of the candidates); contact: the scene's ContactConfig (tol,
+        max_it); solver: its SolverConfig (ksp_type, pc_type, rtol, atol, max_it); ksp_defaults: which of
+        ksp_type / pc_type were not given by the scene (then CG and GAMG); comm; scope: the run's OptionsScope;
+        timers: the run's Timers.
+
+    Attributes after each step: iterations (active-set iterations), solves, ksp_iterations.
+    """
+
+    name = "active_set"
+
+    def __init__(self, bodies, pair, contact, solver, comm, scope, timers, use_defaults=("ksp_type", "pc_type")):
+        if len(bodies) != 1:
+            raise ValueError("the 3D active-set step takes one body against the rigid plane")
+        self.body = bodies[0]
+        self.bodies = bodies
+        self.pair = pair
+        self.comm = comm
+        self.timers = timers
+        self.tol = contact.tol
+        self.max_it = contact.max_it
+        scheme = self.body.scheme
+        if not getattr(scheme, "impulse", False) or not hasattr(scheme, "dv"):
+            raise ValueError(f"the 3D step needs an impulse scheme ('thesis' or 'redistributed'), not {scheme.name!r}")
+        self.scheme = scheme
+        self.h = scheme.h
+        self._objects = []
+        try:
+            self._setup(solver, scope, use_defaults)
+        except BaseException:
+            self.destroy()
+            raise
+
+    def _setup(self, cfg, scope, use_defaults) -> None:
+        S = self.scheme.S
+        self.S_aij = S.convert("aij", PETSc.Mat())
+        self._objects.append(self.S_aij)
+        self.S_aij.setBlockSize(self.body.V.dofmap.index_map_bs)
+        self.S_aij.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+        self.S_aij.setOption(PETSc.Mat.Option.SPD, True)
+        self.nullspace = rigid_body_modes(self.body.V)
+        self._objects.append(self.nullspace)
+        self.S_aij.setNearNullSpace(self.nullspace)
+        opts = PETSc.Options()
+        pc_type = "gamg" if "pc_type" in use_defaults else cfg.pc_type
+        pc_type = opts.getString("step_pc_type", pc_type)
+        ksp_type = "cg" if ("ksp_type" in use_defaults or cfg.ksp_type == "preonly") else cfg.ksp_type
+        if pc_type == "gamg":  # smoothed aggregation with Chebyshev/Jacobi smoothing (the elasticity default)
+            scope.set_default("step_pc_gamg_type", "agg")
+            scope.set_default("step_mg_levels_ksp_type", "chebyshev")
+            scope.set_default("step_mg_levels_pc_type", "jacobi")
+            scope.set_default("step_pc_gamg_coarse_eq_limit", 1000)
+        self.inner = PETSc.PC().create(self.comm)
+        self._objects.append(self.inner)
+        self.inner.setOptionsPrefix("step_")
+        self.inner.setOperators(self.S_aij)
+        self.inner.setType(pc_type)
+        if pc_type in ("lu", "cholesky") and self.comm.size > 1:
+            self.inner.setFactorSolverType("mumps")
+        self.inner.setFromOptions()
+        t0 = time.perf_counter()
+        self.inner.setUp()
+        self.pc_setup_time = time.perf_counter() - t0
+        self.pc_type = self.inner.getType()
+
+        self.keep = S.createVecRight()
+        self.fixed = S.createVecRight()
+        self._objects += [self.keep, self.fixed]
+        self.keep.set(1.0)
+        self.fixed.set(0.0)
+        self._op_ctx = _Projected(self.S_aij, self.keep, self.fixed)
+        self._pc_ctx = _ProjectedPC(self.inner, self.keep, self.fixed)
+        n_local = S.getLocalSize()[0]
+        self.op = PETSc.Mat().createPython(((n_local, PETSc.DECIDE), (n_local, PETSc.DECIDE)), self._op_ctx,
+                                           comm=self.comm)
+        self.op.setUp()
+        self._objects.append(self.op)
+        self.ksp = PETSc.KSP().create(self.comm)
+        self._objects.append(self.ksp)
+        self.ksp.setOptionsPrefix("step_")
+        self.ksp.setOperators(self.op)
+        self.ksp.setType(ksp_type)
+        self.ksp.setTolerances(rtol=cfg.rtol, atol=cfg.atol, max_it=cfg.max_it)
+        self.ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
+        self.ksp.setFromOptions()
+        pc = self.ksp.getPC()
+        pc.setType(PETSc.PC.Type.PYTHON)
+        pc.setPythonContext(self._pc_ctx)
+        self.ksp.setUp()
+        self.ksp_type = self.ksp.getType()
+
+        cand = self.pair.cand
+        self.rows = cand.local_dofs  # owned vertical dofs of the candidates (this rank's)
+        n = cand.n
+        self.lam_new = np.zeros(n)
+        self.g_new = np.zeros(n)
+        self._lb = np.zeros(n)
+        self._x = np.zeros(n)
+        self._mu = np.zeros(n)
+        self._gap = np.zeros(n)
+        self._last_iterations = 0
+        self.w = S.createVecRight()
+        self._objects.append(self.w)
+        self.rhs = S.createVecRight()
+        self.x = S.createVecRight()
+        self.z = S.createVecRight()
+        self.r = S.createVecRight()
+        self.y = S.createVecRight()
+        self._objects += [self.rhs, self.x, self.z, self.r, self.y]
+        self.active = np.zeros(n, dtype=bool)
+        self.iterations = self.solves = 0
+        self.ksp_iterations = 0
+        self.setups = 1
+
+    # -- one projected solve -------------------------------------------------------------------------------
+    def _set_fixed(self, fixed_mask: np.ndarray) -> None:
+        """Make the candidates in `fixed_mask` (candidate order, all ranks) the constrained dofs of P."""
+        self.keep.set(1.0)
+        self.fixed.set(0.0)
+        mine = fixed_mask[self.pair.cand.slots]
+        rows = self.rows[mine]
+        self.keep.array[rows] = 0.0
+        self.fixed.array[rows] = 1.0
+
+    def _solve(self, b: PETSc.Vec, x: PETSc.Vec, what: str) -> int:
+        """x <- the solution of S x = b with x fixed at its current values on the constrained dofs. Collective."""
+        # z = x_new - x solves (P S P + I - P) z = P (b - S x): zero on the constrained dofs
+        self.S_aij.mult(x, self.r)
+        self.r.aypx(-1.0, b)
+        self.r.pointwiseMult(self.r, self.keep)
+        self.z.set(0.0)
+        self.ksp.solve(self.r, self.z)
+        if self.ksp.getConvergedReason() <= 0:
+            check_ksp(self.ksp, what)
+        x.axpy(1.0, self.z)
+        its = self.ksp.getIterationNumber()
+        self.solves += 1
+        self.ksp_iterations += its
+        return its
+
+    # -- the step ------------------------------------------------------------------------------------------
+    def advance(self, k: int, t: float, lam: np.ndarray, g: np.ndarray) -> StepResult:
+        """Step k (to time t) from the forces lam and gaps g of step k-1. Collective.
+
+        While nothing touched in the last step, the free step (one unconstrained solve) says whether anything
+        can touch now; otherwise the active set starts from the last step's set without a free solve."""
+        sc, cand, h = self.scheme, self.pair.cand, self.h
+        where = f"step {k} (t = {t:.4e} s)"
+        its0 = self.ksp_iterations
+        b = sc.free_rhs()
+        self.w.waxpy(h, sc.v, sc.u)  # u^k + h v^k
+        base = cand.gather(self.w.array_r, out=self._x) + self.pair.phi0
+        lb = self._lb
+        np.multiply(base, -2.0 / h, out=lb)  # g >= 0  <=>  x >= lb on the candidates' vertical dofs
+        gap_tol = self.tol * max(float(np.abs(base).max()), 1e-300)  # m, relative to the largest gap
+        sc.dv.copy(self.x)  # the last increment: the initial guess
+        result = StepResult(self.lam_new, self.g_new)
+        active = self.active
+        if not active.any():
+            self._set_fixed(active)
+            self._solve(b, self.x, where)
+            gap = 0.5 * h * (cand.gather(self.x.array_r, out=self._x) - lb)
+            if not np.isfinite(gap).all():
+                raise InstabilityError(f"{sc.name} scheme: NaN/Inf in the displacement at {where}; try a smaller "
+                                       "time.dt")
+            active = gap < -gap_tol
+            if not active.any():  # free flight: nothing touches
+                self.lam_new[:] = 0.0
+                self.g_new[:] = gap
+                sc.accept_increment(self.x)
+                self._finish(result, its0, lam, g)
+                return result
+        t_l = time.perf_counter()
+        active = self._active_set(b, lb, active, gap_tol, where)
+        result.lcp_iterations = self._last_iterations
+        result.lcp_solved = True
+        self.active = active
+        mu, gap = self._mu, self._gap
+        self.lam_new[:] = np.where(active, np.maximum(mu, 0.0) / h, 0.0)
+        self.g_new[:] = gap
+        result.lcp_residual = float(max(np.abs(gap[active]).max(initial=0.0), max(0.0, -gap.min())))
+        sc.accept_increment(self.x)
+        self.timers.add("lcp", time.perf_counter() - t_l)
+        self._finish(result, its0, lam, g)
+        return result
+
+    def _finish(self, result: StepResult, its0: int, lam: np.ndarray, g: np.ndarray) -> None:
+        result.ksp_iterations = self.ksp_iterations - its0
+        result.ksp_residual = self.ksp.getResidualNorm()
+        dq = self.g_new - g  # G du (the lumped operator)
+        result.contact_work = self.scheme.contact_work(lam, self.lam_new, dq)
+
+    def _active_set(self, b, lb, active, gap_tol, where) -> np.ndarray:
+        """The primal-dual active set iterations from `active`: x (self.x) and the multipliers mu = h lambda
+        (self._mu) and gaps (self._gap) of the settled set, which is returned. Collective."""
+        sc, cand, h = self.scheme, self.pair.cand, self.h
+        seen = set()
+        for it in range(1, self.max_it + 1):
+            self._set_fixed(active)
+            mine = active[cand.slots]
+            self.x.array[self.rows[mine]] = lb[cand.slots[mine]]
+            self._solve(b, self.x, where)
+            self.S_aij.mult(self.x, self.y)
+            self.y.axpy(-1.0, b)  # mu = S x - b: h lambda on the constrained dofs, ~0 elsewhere
+            mu = cand.gather(self.y.array_r, out=self._mu)
+            gap = 0.5 * h * (cand.gather(self.x.array_r, out=self._x) - lb)  # m
+            self._gap[:] = gap
+            new = np.where(active, mu > 0.0, gap < -gap_tol)
+            if np.array_equal(new, active):
+                self._last_iterations = it
+                self.iterations += it
+                return active
+            key = new.tobytes()
+            if key in seen:  # a cycle of active sets (ping-pong)
+                raise ContactError(f"{sc.name} scheme, {where}: the primal-dual active set cycles after {it} "
+                                   f"iterations ({int(new.sum())} active of {cand.n} candidates); try a smaller "
+                                   "time.dt")
+            seen.add(key)
+            active = new
+        raise ContactError(f"{sc.name} scheme, {where}: the primal-dual active set did not settle in "
+                           f"contact.max_it = {self.max_it} iterations")
+
+    # -- views ---------------------------------------------------------------------------------------------
+    def describe(self) -> str:
+        return f"{self.ksp_type} + {self.pc_type} (projected on the active set)"
+
+    @property
+    def lcp(self):
+        return None
+
+    def destroy(self) -> None:
+        """Free the PETSc objects, the solver before what it uses (also after a failed set-up). Collective."""
+        for obj in reversed(self._objects):
+            if obj is not None:
+                obj.destroy()
+        self._objects = []
+        for name in ("_op_ctx", "_pc_ctx"):
+            ctx = getattr(self, name, None)
+            if ctx is not None:
+                ctx.release()
+                setattr(self, name, None)
+
+
+__all__ = ["ActiveSetStep", "reason_name", "rigid_body_modes"]
