@@ -6,13 +6,16 @@ x >= 0 and y >= 0 (planes y = 0 and x = 0), the full model the whole ball. The b
 the spherical cap about the south pole whose points lie within `contact_cap_radius` of the z axis (CONTACT),
 the rest of the sphere (SURFACE) and the symmetry planes (SYM_Y, SYM_X).
 
-The solid is the meridian section {x >= 0, y = 0, x^2 + z^2 <= R^2} revolved about the z axis (by pi/2 for
-the quarter, pi for the half, twice pi for the full ball, which is two half balls fragmented into one
-conforming mesh), with the section's arc split at the cap's edge, so that the cap is its own surface and no
-surface meets another at a shallow angle. Element size: `size_contact` within `refine_radius` of the south
-pole, then growing linearly with the distance at slope 1 / GRADING_FACTOR up to `size_far` (mesh.py's
-Threshold field). gmsh's 3D Delaunay (HXT for large meshes: HXT_ABOVE_CELLS) on one thread, deterministic
-(the same file on every run), then its tetrahedral optimiser.
+The quarter is the meridian section {x >= 0, y = 0, x^2 + z^2 <= R^2} revolved about the z axis by pi/2,
+with the section's arc split at the cap's edge, so that the cap is its own surface and no surface meets
+another at a shallow angle. The half is the quarter plus its mirror image in x -> -x, the full ball the half
+plus its mirror image in y -> -y (`_reflect`: the same nodes reflected, the same cells, the nodes of the
+mirror plane shared), so that a symmetric load gives the same solution on all three to solver tolerance.
+Element size: `size_contact` within `refine_radius` of the south pole, then growing linearly with the distance
+at slope 1 / GRADING_FACTOR up to `size_far` (mesh.py's Threshold field). gmsh's 3D Delaunay (HXT for large
+meshes: HXT_ABOVE_CELLS) on one thread, deterministic (the same file on every run), then its tetrahedral
+optimiser. The half and full balls are written from the quarter's file (generated first, or taken from the
+cache) in binary msh 4.1, the coordinates bit for bit.
 
 Cached by a digest of the parameters, generated on rank 0 under a temporary name and renamed, and distributed
 with mesh.py's deterministic partitioner from rank 0 (mesh.py's `ensure_mesh_file` does the caching).
@@ -20,7 +23,9 @@ with mesh.py's deterministic partitioner from rank 0 (mesh.py's `ensure_mesh_fil
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
 from dataclasses import dataclass
 from enum import Enum, IntEnum
 from pathlib import Path
@@ -34,6 +39,7 @@ from impact_fenicsx.geometry.mesh import (GRADING_FACTOR, MESH_DIR, _digest, _th
                                           ensure_mesh_file, mesh_path)
 
 GENERATOR3D_VERSION = 2  # bump when the geometry, the tags or the size field below change: part of the cache key
+REFLECTED_VERSION = 1  # of the half and full balls made by `_reflect` (bump when it changes): in their cache key
 DEFAULT_MAX_CELLS = 20_000_000  # refused above this many estimated tetrahedra (load_mesh3d's max_cells)
 # gmsh's 3D algorithm: Delaunay (1) up to this many estimated tetrahedra, HXT (10) above. Both deterministic on
 # one thread; on the quarter thesis ball at 10 um (340 000 tetrahedra) Delaunay took 23-29 s, HXT 1.7-1.9 s
@@ -128,8 +134,9 @@ class Mesh3DParameters:
         """Cache key: a digest of the parameters, the 3D generator's version and the gmsh version."""
         lengths = _Lengths(self.radius, self.size_contact, self.size_far, self.refine_radius,
                            self.contact_cap_radius)
+        reflected = {} if self.symmetry is Symmetry.QUARTER else {"reflected": REFLECTED_VERSION}
         return _digest(lengths, GENERATOR3D_VERSION, body="ball3d", symmetry=self.symmetry.value,
-                       degree=int(self.degree))
+                       degree=int(self.degree), **reflected)
 
 
 def mesh_size(p: Mesh3DParameters, d: npt.ArrayLike) -> npt.NDArray[np.float64]:
@@ -216,8 +223,8 @@ def _section(occ, R: float, cap_x: float, cap_z: float) -> int:
     return occ.addPlaneSurface([occ.addCurveLoop([cap, rest, axis])])
 
 
-def _generate_ball3d(p: Mesh3DParameters, path: Path) -> None:
-    """Mesh the ball (or its half or quarter) with gmsh and write it to `path` (gmsh 4.1). Serial, rank 0 only."""
+def _generate_quarter(p: Mesh3DParameters, path: Path) -> None:
+    """Mesh the quarter ball with gmsh and write it to `path` (gmsh 4.1). Serial, rank 0 only."""
     import gmsh
 
     R, c = p.radius, p.contact_cap_radius
@@ -228,15 +235,7 @@ def _generate_ball3d(p: Mesh3DParameters, path: Path) -> None:
         gmsh.option.setNumber("General.NumThreads", 1)  # deterministic
         gmsh.model.add("ball3d")
         occ = gmsh.model.occ
-        if p.symmetry is Symmetry.NONE:  # two half balls (revolving by 2 pi leaves a seam face), fragmented
-            first = occ.revolve([(2, _section(occ, R, c, cap_z))], 0, 0, 0, 0, 0, 1, math.pi)
-            second = _section(occ, R, c, cap_z)
-            occ.rotate([(2, second)], 0, 0, 0, 0, 0, 1, math.pi)
-            second = occ.revolve([(2, second)], 0, 0, 0, 0, 0, 1, math.pi)
-            occ.fragment([d for d in first if d[0] == 3], [d for d in second if d[0] == 3])
-        else:
-            angle = math.pi / 2 if p.symmetry is Symmetry.QUARTER else math.pi
-            occ.revolve([(2, _section(occ, R, c, cap_z))], 0, 0, 0, 0, 0, 1, angle)
+        occ.revolve([(2, _section(occ, R, c, cap_z))], 0, 0, 0, 0, 0, 1, math.pi / 2)
         occ.synchronize()
 
         model = gmsh.model
@@ -274,6 +273,98 @@ def _generate_ball3d(p: Mesh3DParameters, path: Path) -> None:
         gmsh.write(str(path))
     finally:
         gmsh.finalize()
+
+
+# a cell's (gmsh's) node order with local vertices 1 and 2 swapped, mid-edge nodes following their edges (gmsh:
+# tetrahedron edges 01 12 02 03 23 13 (P2 nodes 4-9), triangle edges 01 12 02 (nodes 3-5)): the mirror image
+# of a positively oriented cell is then positively oriented again
+_FLIP = {4: [0, 2, 1, 3], 11: [0, 2, 1, 3, 6, 5, 4, 7, 9, 8], 2: [0, 2, 1], 9: [0, 2, 1, 5, 4, 3]}
+_TYPES = {1: (4, 2), 2: (11, 9)}  # degree: gmsh's (tetrahedron, triangle) element types
+
+
+def _reflect(x: npt.NDArray[np.float64], cells: npt.NDArray[np.int64], facets: dict[Tag3D, npt.NDArray[np.int64]],
+             axis: int, plane: Tag3D, degree: int):
+    """The mesh (x: nodes (n, 3); cells and tagged facets: node indices) plus its mirror image in
+    x[axis] -> -x[axis], sharing the nodes of the facets tagged `plane`, which lie on x[axis] = 0 (to round-off;
+    set to exactly 0 here) and become interior: their tag is dropped. Mirrored cells and facets follow the
+    originals, their node order flipped (`_FLIP`); mirrored nodes follow the originals in their order."""
+    on = np.unique(facets[plane])
+    near = np.flatnonzero(np.abs(x[:, axis]) <= 1e-12 * np.abs(x).max())
+    if not np.array_equal(on, near):
+        raise RuntimeError(f"3D mesh: the nodes of the {plane.name} facets ({len(on)}) are not the nodes on "
+                           f"x[{axis}] = 0 ({len(near)})")
+    x = x.copy()
+    x[on, axis] = 0.0
+    rest = np.setdiff1d(np.arange(len(x)), on)
+    image = np.empty(len(x), dtype=np.int64)  # node -> its mirror image
+    image[on] = on
+    image[rest] = len(x) + np.arange(len(rest))
+    mirrored = x[rest]
+    mirrored[:, axis] *= -1.0
+    cell_type, facet_type = _TYPES[degree]
+    cells = np.vstack([cells, image[cells][:, _FLIP[cell_type]]])
+    facets = {tag: np.vstack([f, image[f][:, _FLIP[facet_type]]]) for tag, f in facets.items() if tag != plane}
+    return np.vstack([x, mirrored]), cells, facets
+
+
+def _generate_reflected(p: Mesh3DParameters, path: Path) -> None:
+    """The half or full ball from the quarter's cached file (generated first if absent): reflected in x = 0,
+    then (full) in y = 0 (`_reflect`), written to `path` in binary msh 4.1. Serial, rank 0 only."""
+    import gmsh
+
+    quarter = dataclasses.replace(p, symmetry=Symmetry.QUARTER)
+    source = mesh_path(quarter, path.parent)
+    if not source.exists():  # as mesh.py's ensure_mesh_file: a temporary name, renamed when complete
+        tmp = source.with_name(f"{source.stem}.tmp{os.getpid()}.msh")
+        _generate_quarter(quarter, tmp)
+        os.replace(tmp, source)
+    cell_type, facet_type = _TYPES[p.degree]
+    gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.open(str(source))
+        model = gmsh.model
+        tags, coords, _ = model.mesh.getNodes()
+        xyz = np.empty((int(tags.max()) + 1, 3))
+        xyz[tags] = coords.reshape(-1, 3)
+        nodes = {}  # physical tag -> (elements, nodes per element) gmsh node tags
+        for dim, tag in model.getPhysicalGroups():
+            blocks = []
+            for entity in model.getEntitiesForPhysicalGroup(dim, tag):
+                types, _, entity_nodes = model.mesh.getElements(dim, entity)
+                if list(types) != [cell_type if dim == 3 else facet_type]:
+                    raise RuntimeError(f"3D mesh: {source.name}: element types {list(types)} in group {tag}")
+                blocks.append(entity_nodes[0].reshape(-1, len(_FLIP[types[0]])))
+            nodes[Tag3D(tag)] = np.vstack(blocks)
+        used, index = np.unique(nodes[Tag3D.DOMAIN], return_inverse=True)  # the cells' nodes, in gmsh's order
+        number = np.full(len(xyz), -1, dtype=np.int64)
+        number[used] = np.arange(len(used))
+        x, cells = xyz[used], index.reshape(nodes[Tag3D.DOMAIN].shape)
+        facets = {tag: number[f] for tag, f in nodes.items() if tag != Tag3D.DOMAIN}
+        x, cells, facets = _reflect(x, cells, facets, 0, Tag3D.SYM_X, p.degree)
+        if p.symmetry is Symmetry.NONE:
+            x, cells, facets = _reflect(x, cells, facets, 1, Tag3D.SYM_Y, p.degree)
+
+        gmsh.clear()
+        model.add("ball3d")
+        model.addDiscreteEntity(3, 1)
+        model.mesh.addNodes(3, 1, np.arange(1, len(x) + 1), x.ravel())
+        model.mesh.addElementsByType(1, cell_type, [], cells.ravel() + 1)
+        model.addPhysicalGroup(3, [1], Tag3D.DOMAIN)
+        for entity, (tag, f) in enumerate(sorted(facets.items()), start=1):
+            model.addDiscreteEntity(2, entity)
+            model.mesh.addElementsByType(entity, facet_type, [], f.ravel() + 1)
+            model.addPhysicalGroup(2, [entity], tag)
+        gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
+        gmsh.option.setNumber("Mesh.Binary", 1)  # the coordinates bit for bit
+        gmsh.write(str(path))
+    finally:
+        gmsh.finalize()
+
+
+def _generate_ball3d(p: Mesh3DParameters, path: Path) -> None:
+    """The quarter meshed by gmsh, the half and full ball reflected from it. Serial, rank 0 only."""
+    (_generate_quarter if p.symmetry is Symmetry.QUARTER else _generate_reflected)(p, path)
 
 
 _mesh2d._GENERATORS[Mesh3DParameters] = _generate_ball3d  # mesh.py's cache generates it on rank 0

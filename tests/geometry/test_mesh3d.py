@@ -1,5 +1,6 @@
 """The 3D ball's meshes (full, half, quarter): volume, tagged areas, sides, grading, cache, estimates, refusal,
-quality and the distribution over ranks (issue 17, meshes)."""
+quality, the distribution over ranks, and the half and full balls as mirror images of the quarter (issue 17,
+meshes)."""
 
 from __future__ import annotations
 
@@ -312,3 +313,98 @@ def test_p2_geometry_is_closer_to_the_sphere(cache):
         deficits.append(1.0 - volume / (math.pi * R**3 / 3))
     assert 0.0 < deficits[0] < 0.05
     assert abs(deficits[1]) < 0.02 * deficits[0], deficits
+
+
+def _gathered_nodes(msh):
+    """The geometry nodes owned by each rank, gathered on every rank ((n, 3))."""
+    local = msh.geometry.index_map().size_local
+    return np.concatenate(msh.comm.allgather(msh.geometry.x[:local]))
+
+
+def _mirrored(x, axis):
+    """The nodes x and their mirror images in x[axis] -> -x[axis], those on the plane (within 1e-12 R) once,
+    at exactly 0."""
+    x = x.copy()
+    on = np.abs(x[:, axis]) <= 1e-12 * R
+    x[on, axis] = 0.0
+    image = x[~on]
+    image[:, axis] *= -1.0
+    return np.vstack([x, image])
+
+
+def _sorted_rows(x):
+    return x[np.lexsort(x.T[::-1])]
+
+
+@pytest.mark.parametrize("degree", [1, 2])
+@pytest.mark.parametrize("symmetry", ["half", "none"])
+def test_half_and_full_are_mirror_images_of_the_quarter(symmetry, degree, cache):
+    """The half ball is the quarter plus its mirror image in x = 0, the full ball the half plus its image in
+    y = 0: the same nodes (reflected), twice (four times) the cells, the volume and the tagged areas.
+
+    Tolerances: the nodes are the quarter's coordinates negated (exact; the plane's nodes, 5e-19 m off x = 0
+    in gmsh's quarter, set to 0), checked to 1e-15 R; volumes and areas are the same numbers summed in another
+    order over ranks and cells (under 10^4 terms): 1e-12 relative (measured 2e-16)."""
+    from scipy.spatial import cKDTree
+
+    import ufl
+    from dolfinx import fem
+
+    comm = MPI.COMM_WORLD
+    factor = {"half": 2, "none": 4}[symmetry]
+    meshes = {s: load_mesh3d(coarse(s, degree=degree), comm, cache) for s in ("quarter", symmetry)}
+    (quarter, _, quarter_facets, _), (msh, _, facets, generated) = meshes["quarter"], meshes[symmetry]
+    assert generated
+
+    # the node set: the quarter's, mirrored once (half) or twice (full); no two nodes at one point
+    expected = _mirrored(_gathered_nodes(quarter), 0)
+    if symmetry == "none":
+        expected = _mirrored(expected, 1)
+    nodes = _gathered_nodes(msh)
+    assert nodes.shape == expected.shape
+    assert np.abs(_sorted_rows(nodes) - _sorted_rows(expected)).max() <= 1e-15 * R
+    assert not cKDTree(nodes).query_pairs(1e-9 * R)  # gmsh's nodes are > 1e-5 m apart
+    assert msh.geometry.index_map().size_global == len(expected)
+
+    # cells and volume (the curved P2 geometry through the quadrature: a misplaced mid-edge node changes it)
+    assert msh.topology.index_map(3).size_global == factor * quarter.topology.index_map(3).size_global
+    q, r = mesh_quality(quarter), mesh_quality(msh)
+    assert r["volume"] == pytest.approx(factor * q["volume"], rel=1e-12)
+    volume = {name: comm.allreduce(fem.assemble_scalar(fem.form(fem.Constant(m, 1.0) * ufl.dx(domain=m))),
+                                   op=MPI.SUM) for name, m in (("quarter", quarter), (symmetry, msh))}
+    assert volume[symmetry] == pytest.approx(factor * volume["quarter"], rel=1e-12)
+    # every tetrahedron positively oriented (corners in the file's order, kept by DOLFINx for simplices)
+    local = msh.topology.index_map(3).size_local
+    x = msh.geometry.x[msh.geometry.dofmap[:local, :4]]
+    signed = np.einsum("ij,ij->i", x[:, 1] - x[:, 0], np.cross(x[:, 2] - x[:, 0], x[:, 3] - x[:, 0])) / 6.0
+    assert comm.allreduce(float(signed.min()) if local else np.inf, op=MPI.MIN) > 0.0
+
+    # the tagged areas: twice (four times) the quarter's; the mirror planes interior (untagged)
+    def areas(m, f):
+        return {tag: _sum(comm, float(_triangles(_owned_facets(m, f, tag))[0].sum()))
+                for tag in (Tag3D.CONTACT, Tag3D.SURFACE, Tag3D.SYM_Y, Tag3D.SYM_X)}
+
+    a, b = areas(quarter, quarter_facets), areas(msh, facets)
+    for tag in (Tag3D.CONTACT, Tag3D.SURFACE):
+        assert b[tag] == pytest.approx(factor * a[tag], rel=1e-12), tag
+    assert b[Tag3D.SYM_X] == 0.0
+    assert b[Tag3D.SYM_Y] == (pytest.approx(2 * a[Tag3D.SYM_Y], rel=1e-12) if symmetry == "half" else 0.0)
+
+
+def test_the_quarter_file_is_meshed_once_and_reflected(cache):
+    """A half ball generates the quarter's file first (cached), and its key carries REFLECTED_VERSION, which
+    leaves the quarter's key alone."""
+    from impact_fenicsx.geometry import mesh3d
+
+    half = coarse("half")
+    load_mesh3d(half, MPI.COMM_WORLD, cache)
+    quarter = coarse("quarter")
+    assert mesh_path(quarter, cache).exists()
+    assert not load_mesh3d(quarter, MPI.COMM_WORLD, cache)[3]
+    keys = (half.key(), quarter.key(), coarse("none").key())
+    mesh3d.REFLECTED_VERSION += 1
+    try:
+        assert half.key() != keys[0] and coarse("none").key() != keys[2]
+        assert quarter.key() == keys[1]
+    finally:
+        mesh3d.REFLECTED_VERSION -= 1
