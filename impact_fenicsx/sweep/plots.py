@@ -135,10 +135,28 @@ def figure_names(varies: Sequence[Vary], rows: Sequence[Mapping[str, Any]]) -> l
     return ["sweep", *(f"sweep_{k}" for k in keys)] if keys and varies else []
 
 
+def figure_data(fig) -> list[dict[str, Any]]:
+    """What a figure shows, per visible panel: its axis labels and scales and each labelled line's (x, y) data
+    as plotted (scaled to the axis unit)."""
+    panels = []
+    for ax in fig.axes:
+        if not ax.get_visible():
+            continue
+        lines = {}
+        for line in ax.get_lines():
+            label = line.get_label()
+            if not label.startswith("_"):
+                lines[label] = (np.asarray(line.get_xdata(), dtype=float), np.asarray(line.get_ydata(), dtype=float))
+        panels.append({"xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(), "xscale": ax.get_xscale(),
+                       "yscale": ax.get_yscale(), "lines": lines})
+    return panels
+
+
 def plot_sweep(out: Path, cases: Sequence[Case], varies: Sequence[Vary], rows: Sequence[Mapping[str, Any]],
-               only: Sequence[str] | None = None) -> list[Path]:
+               only: Sequence[str] | None = None, shown: dict[str, list[dict[str, Any]]] | None = None) -> list[Path]:
     """Draw DIR/sweep.png (every panel) and DIR/sweep_<quantity>.png from the table rows (`only` those of
-    `figure_names` listed, e.g. a rank's share); returns the files written."""
+    `figure_names` listed, e.g. a rank's share); returns the files written. If `shown` is a dict, it receives
+    the `figure_data` of each file, by file name."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -220,6 +238,8 @@ def plot_sweep(out: Path, cases: Sequence[Case], varies: Sequence[Vary], rows: S
         ax.legend(fontsize=7)
         path = out / f"sweep_{q[0]}.png"
         fig.savefig(path, dpi=100)
+        if shown is not None:
+            shown[path.name] = figure_data(fig)
         plt.close(fig)
         written.append(path)
     if "sweep" not in wanted:
@@ -239,6 +259,8 @@ def plot_sweep(out: Path, cases: Sequence[Case], varies: Sequence[Vary], rows: S
     fig.suptitle(f"sweep {cases[0].scene.name}: runs and {name}", fontsize=10)
     path = out / "sweep.png"
     fig.savefig(path, dpi=100)
+    if shown is not None:
+        shown[path.name] = figure_data(fig)
     plt.close(fig)
     written.insert(0, path)
     return written

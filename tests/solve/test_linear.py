@@ -198,7 +198,12 @@ def test_the_delassus_check_symmetrises_and_refuses_an_indefinite_symmetric_part
     np.testing.assert_allclose(out, 0.5 * (noisy + noisy.T), rtol=0, atol=1e-15 * np.abs(spd).max())
     skew = spd + np.triu(np.ones((6, 6)), 1)  # a non-symmetric W with a positive definite symmetric part
     assert np.array_equal(check_delassus(skew.copy(), symmetric=False), skew)
-    assert np.linalg.eigvals(np.array([[1.0, 3.0], [0.0, 1.0]])).real.min() > 0.0
+    # W = [[1, 3], [0, 1]] has the eigenvalues 1, 1: the check must judge its symmetric part [[1, 1.5], [1.5, 1]]
+    # instead, and name that part's smallest eigenvalue, 1 - 3/2 = -1/2 (eigvalsh of a 2x2: exact to rounding),
+    # whether W is symmetrised first or not
+    for symmetric in (False, True):
+        with pytest.raises(ContactError, match=r"smallest eigenvalue -5\.000e-01"):
+            check_delassus(np.array([[1.0, 3.0], [0.0, 1.0]]), symmetric=symmetric)
     for bad in (np.array([[1.0, 3.0], [0.0, 1.0]]), np.diag([1.0, -1e-3]), np.array([[1.0, 1.0], [1.0, 1.0]])):
         with pytest.raises(ContactError, match="not positive definite"):
             check_delassus(bad, symmetric=False)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from conftest import REPO
 
@@ -70,12 +71,32 @@ def test_plots_are_written_for_numeric_and_categorical_keys(tmp_path):
     varies = [parse_vary("ball.speed=0.5,2,8"), parse_vary("ball.radius=0.005,0.01")]
     cases = build_cases(COARSE, varies)
     _fake_runs(tmp_path, cases, fail={"speed=8_radius=0.01"})
-    paths = plot_sweep(tmp_path, cases, varies, write_tables(tmp_path, cases, varies))
+    shown = {}
+    paths = plot_sweep(tmp_path, cases, varies, write_tables(tmp_path, cases, varies), shown=shown)
     names = sorted(p.name for p in paths)
     assert names == sorted(["sweep.png", "sweep_restitution.png", "sweep_contact_time.png",
                             "sweep_max_contact_force.png", "sweep_max_contact_radius.png",
                             "sweep_max_indentation.png"])
-    assert all(p.stat().st_size > 10_000 for p in paths)  # drawn, not empty
+    assert sorted(shown) == names and all(p.exists() for p in paths)
+    assert [p["ylabel"] for p in shown["sweep.png"]] == ["restitution", "contact time (us)", "peak force (N)",
+                                                         "contact radius (mm)", "indentation (um)"]
+    # what the contact-time panel shows: per radius a run line (the summaries' values in us; the failed case
+    # left out) and Hertz's curve, on log axes (0.5 to 8 m/s)
+    (panel,) = shown["sweep_contact_time.png"]
+    assert (panel["xlabel"], panel["xscale"], panel["yscale"]) == ("ball.speed", "log", "log")
+    lines = panel["lines"]
+    assert sorted(lines) == ["Hertz radius=0.005", "Hertz radius=0.01", "run radius=0.005", "run radius=0.01"]
+    for radius, speeds in (("0.005", [0.5, 2.0, 8.0]), ("0.01", [0.5, 2.0])):
+        x, y = lines[f"run radius={radius}"]
+        expect = [theory(load_scene(COARSE, [f"ball.speed={v}", f"ball.radius={radius}"]))["contact_time"] * 1e6
+                  for v in speeds]
+        assert x.tolist() == speeds
+        np.testing.assert_allclose(y, expect, rtol=1e-12)  # the values written, scaled: rounding only
+        # the drawn theory: Hertz's t_c ~ v^(-1/5) along the whole curve (Johnson 11.4), to rounding
+        cx, cy = lines[f"Hertz radius={radius}"]
+        assert (cx[0], cx[-1]) == pytest.approx((0.5, 8.0), rel=1e-12)
+        np.testing.assert_allclose(cy * cx**0.2, cy[0] * cx[0] ** 0.2, rtol=1e-12)
+        np.testing.assert_allclose(np.interp(speeds, cx, cy), expect, rtol=1e-2)  # linear between points
     other = tmp_path / "categorical"
     other.mkdir()
     varies = [parse_vary("contact.scheme=thesis,redistributed")]
