@@ -167,9 +167,15 @@ def test_a_soft_plastic_floor_keeps_a_dent():
     """An elastic steel ball denting an aluminium-like j2 floor (Y = 300 MPa): the floor flows, keeps a dent,
     the ball rebounds far less than from steel, and the ledger (with the floor's plastic work) closes."""
     s, hist, cols = _run(ALUMINIUM)
-    assert s["floor_permanent_dent"] > 1e-6
-    assert s["floor_plastic_dissipation"] > 0.1 * s["energy_initial"]
-    assert s["restitution"] < 0.9
+    # Against the mesh limit, Richardson over 160, 80, 40 um (runs of this scene with mesh.size_contact set:
+    # e 0.64380, 0.63299, 0.62852 -> 0.6254 (observed order 1.3); dent 35.88, 36.58, 36.76 um -> 36.82 um
+    # (order 2.0); floor plastic work 33.39, 34.54, 34.92 mJ -> 35.11 mJ (order 1.6)). This mesh is measured
+    # at +2.95 %, -2.55 %, -4.91 % from them, converging from above in e, from below in the others: one-sided
+    # bounds at 1.5 times the measured error. (Thornton 1997 for this pair, p_y = 1.6 Y of the floor: e 0.399,
+    # dent 75 um, 55 mJ; finite element balls are known to rebound above it, docs/plasticity.md.)
+    assert 0.6254 < s["restitution"] < 0.6254 * (1 + 0.045), s["restitution"]
+    assert 36.82e-6 * (1 - 0.04) < s["floor_permanent_dent"] < 36.82e-6, s["floor_permanent_dent"]
+    assert 35.11e-3 * (1 - 0.075) < s["floor_plastic_dissipation"] < 35.11e-3, s["floor_plastic_dissipation"]
     assert np.abs(hist[:, cols.index("ledger_residual")]).max() < 1e-9
 
 

@@ -74,10 +74,11 @@ def test_product_of_two_keys(tmp_path):
             row["ball.radius"])
         assert scene["output"]["checkpoint_every"] == "60s"  # the sweep's default, so that a case can resume
         assert (folder / "history.csv").exists() and (folder / "scene.toml").exists()
-    # Hertz at R = 5 mm against 10 mm: t_c ~ R (Johnson 11.4); the runs, under-resolved at R = 5 mm (about
-    # two contact elements), within 10 % of that ratio
+    # Hertz at R = 5 mm against 10 mm: t_c ~ R (Johnson 11.4), a ratio of 2. Measured 2.0098 (+0.49 %): the
+    # difference of the two runs' own errors against Hertz (-1.87 % at 10 mm, -2.35 % at 5 mm, where the
+    # contact radius spans two 160 um elements); 1 %, twice that, and a ratio of two scenes mixed up is 1 or 4
     t = {r["case"]: float(r["contact_time"]) for r in rows}
-    assert t["speed=2_radius=0.01"] / t["speed=2_radius=0.005"] == pytest.approx(2.0, rel=0.1)
+    assert t["speed=2_radius=0.01"] / t["speed=2_radius=0.005"] == pytest.approx(2.0, rel=0.01)
     assert (out / "sweep.md").exists() and (out / "sweep.png").exists()
     assert "4/4 done" in proc.stdout
 
