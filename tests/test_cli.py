@@ -202,5 +202,16 @@ def test_p2_run_writes_its_fields_to_xdmf(tmp_path):
     with h5py.File(out / "fields.h5", "r") as f:
         frames = list(f["Function/displacement"])
         assert len(frames) >= 3
-        last = f[f"Function/displacement/{sorted(frames, key=lambda s: float(s.replace('_', '.')))[-1]}"][()]
-        assert np.isfinite(last).all() and np.abs(last).max() > 0
+        # each frame against the run's history: the ball's pole (r = 0, z = R) moves with its centre of mass,
+        # whose displacement is the integral of history.csv's mean vertical velocity (trapezoid over every
+        # step's row). Measured: 0.67 um apart at 21 us (the peak force shortens the ball between its centre
+        # and pole), 0.28 um at the last frame, of 31 um and 4.5 um; 1 um
+        top = int(np.argmax(f["Mesh/mesh/geometry"][()][:, 1]))
+        hist = np.genfromtxt(out / "history.csv", delimiter=",", names=True)
+        for name in frames:
+            t = float(name.replace("_", "."))
+            upto = hist["time"] <= t + 1e-12
+            z_com = np.trapezoid(hist["mean_vertical_velocity"][upto], hist["time"][upto])
+            u = f[f"Function/displacement/{name}"][()]
+            assert np.isfinite(u).all()
+            assert u[top, 1] == pytest.approx(z_com, rel=0, abs=1e-6), t

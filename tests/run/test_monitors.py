@@ -63,8 +63,10 @@ def test_monitor_on_the_coarse_drop(shared_tmp_path, method):
     # sqrt(3) tau <= von Mises <= 2 tau at every point; 2 tau on the axis, where sigma_rr = sigma_tt, and
     # the maxima sit at its nearest sample points, half a cell (80 um, a fifth of the depth) off it, where
     # sigma_rr and sigma_tt differ by a few per cent of tau (measured 0.985 of 2 tau): 0.95
+    # (measured on 160 um: 0.9966 nodal_average, 0.9970 l2_projection, 0.9846 quadrature; 0.9886 and 0.9994
+    # for quadrature on 80 and 40 um): 1 - 0.025, 1.6 times the largest deficit; <= 1 is the inequality itself
     ratio = s["max_von_mises_stress"] / (2 * s["max_shear_stress"])
-    assert 0.95 <= ratio <= 1.0
+    assert 1.0 - 0.025 <= ratio <= 1.0, ratio
     # 2 m/s steel: Hertz gives 0.31 p0 = 2.5 GPa and von Mises 5 GPa, well above 2 GPa
     assert s["first_yield_time"] is not None and 0 < s["first_yield_time"] < 10e-6
     assert s["yield_volume_max"] > 0
@@ -113,8 +115,7 @@ def test_peak_max_shear_matches_hertz_on_a_fine_drop(tmp_path):
     # 60 um at the contact (about 9 contact nodes at the peak; 1400 nodes), redistributed scheme at its
     # default dt = 8 h/c_L (590 steps), stresses every step: about 4 s. Hertz: max shear 0.31 p0 at the
     # simulated peak force and contact radius, p0 = 3F/(2 pi a^2). The contact radius of a discrete contact is
-    # known to half a node spacing (+-30 um of 570 um: +-10 % in p0); 15 % is the bound
-    # (measured: 0.3 %).
+    # known to half a node spacing (+-30 um of 570 um: +-10 % in p0).
     s = _run(tmp_path, "mesh.size_contact=60e-6", "stress.every=1")
     f, a = s["max_contact_force"], s["max_contact_radius"]
     p0 = 3 * f / (2 * math.pi * a**2)
@@ -123,7 +124,16 @@ def test_peak_max_shear_matches_hertz_on_a_fine_drop(tmp_path):
     # the monitor's Hertz value against Huber's on-axis closed form evaluated here (1e-9 grid error, and
     # the monitor's own 1e-4 a grid: 1e-6)
     assert s["hertz_max_shear_stress_at_peak"] == pytest.approx(_huber_max_shear_ratio(nu) * p0, rel=1e-5)
-    assert s["max_shear_stress"] == pytest.approx(0.31 * p0, rel=0.15)
+    # Against Hertz's p0 of the simulated peak force, p0 = (6 F E*^2 / (pi^3 R^2))^(1/3) (Johnson eq. 4.24,
+    # no discrete contact radius in it): measured 0.9855 of Huber's 0.3101 p0, the quadrature points of 60 um
+    # cells sampling the smooth maximum at 0.48 a = 0.27 mm deep from below (against the p0 of the discrete
+    # radius, half a node spacing wide, it is +0.3 %: the two offsets cancel); 3 %, twice the deficit
+    from impact_fenicsx.analysis.hertz import effective_modulus
+    from impact_fenicsx.elastic_constants import young_from_lame
+
+    e_star = effective_modulus(*young_from_lame(ball["lame_lambda"], ball["lame_mu"]))
+    p0_force = (6.0 * f * e_star**2 / (math.pi**3 * ball["radius"] ** 2)) ** (1.0 / 3.0)
+    assert s["max_shear_stress"] == pytest.approx(_huber_max_shear_ratio(nu) * p0_force, rel=0.03)
 
 
 def test_huber_closed_form_gives_johnsons_number():
