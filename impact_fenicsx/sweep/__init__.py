@@ -10,6 +10,22 @@ table.py: DIR/sweep.csv and DIR/sweep.md from the case folders; plots.py: the sc
 varied key with Hertz or Thornton 1997 beside them.
 """
 
+import sys
+import types
+
 from .cases import Case, SweepError, Vary, build_cases, parse_vary
 
 __all__ = ["Case", "SweepError", "Vary", "build_cases", "parse_vary"]
+
+
+class _SweepPackage(types.ModuleType):
+    """This package, which called is the Python API's sweep (impact_fenicsx.api.sweep): `impact_fenicsx.sweep(...)`
+    and `impact_fenicsx.sweep.engine` both work."""
+
+    def __call__(self, *args, **kwargs):
+        from ..api import sweep
+
+        return sweep(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _SweepPackage
