@@ -1,4 +1,5 @@
-"""The stability suite (issue 6, benchmarks/stability.py): its fast cases, and the must-show checks.
+"""The stability suite (issue 6, impact_fenicsx/studies/stability.py, run by benchmarks/stability.py): its fast
+cases, and the must-show checks.
 
 Each case runs once per session (outcomes are cached) through cli.run_scene into an MPI-safe temporary
 folder; the cases marked slow are the small-step rungs of the dt ladder and the variants of the table that
@@ -15,7 +16,7 @@ import pytest
 from conftest import REPO
 from mpi4py import MPI
 
-from benchmarks.stability import (
+from impact_fenicsx.studies.stability import (
     CASES,
     ENERGY_ROUND_OFF,
     HERTZ_TIME,

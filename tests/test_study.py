@@ -1,4 +1,5 @@
-"""The error-against-run-time study (benchmarks/study.py): Richardson extrapolation, and a cheap dt ladder."""
+"""The error-against-run-time study (impact_fenicsx/studies/accuracy.py, run by benchmarks/study.py): Richardson
+extrapolation, and a cheap dt ladder."""
 
 from __future__ import annotations
 
@@ -7,10 +8,12 @@ import math
 from dataclasses import asdict, replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mpi4py import MPI
 
-from benchmarks.study import (
+from impact_fenicsx.analysis.convergence import fitted_order, pairwise_orders, richardson
+from impact_fenicsx.studies.accuracy import (
     BLOCK_FLOOR,
     PLASTIC_SCENE,
     PLASTIC_STUDIES,
@@ -18,10 +21,8 @@ from benchmarks.study import (
     Plan,
     _run_key,
     build_cases,
-    fitted_order,
-    pairwise_orders,
     plastic_time_step,
-    richardson,
+    plot,
     run_cases,
     run_study,
 )
@@ -93,9 +94,12 @@ def test_halving_dt_halves_the_contact_time_error(ladder):
         f"\nredistributed, 160 um: contact time {[f'{t * 1e6:.4f}' for t in t_c]} us at cfl {CFL}; "
         f"Richardson order {rich['observed_order']}, pairwise orders of the error {orders}"
     )
-    assert rich["observed_order"] is not None and 0.5 <= rich["observed_order"] <= 1.7
+    # first order, p = 1 (second order would be 2): measured 0.852 (Richardson of the three smallest steps,
+    # equal to the pairwise orders 0.852, 0.852) and 0.920 between the two largest; 0.25, the measured
+    # scatter 0.15 of the node-by-node release plus a tenth
+    assert rich["observed_order"] is not None and rich["observed_order"] == pytest.approx(1.0, abs=0.25)
     # the coarsest step's error against the reference is 2^p times the next one's, p in the same band
-    assert 2**0.5 <= errors[3] / errors[2] <= 2**1.7
+    assert math.log2(errors[3] / errors[2]) == pytest.approx(1.0, abs=0.25)
     assert errors[3] > 0  # the capped extrapolation releases late, never early
 
 
@@ -219,9 +223,26 @@ def test_block_energy_counts_the_floor(block):
         assert -1e-4 < r["energy_drift"] <= 0.0
 
 
-def test_block_outputs(block):
-    rows, _, out = block
-    assert (out / "block.png").stat().st_size > 10_000
+def test_block_outputs(block, tmp_path):
+    rows, analysis, out = block
+    assert (out / "block.png").exists()
+    # what block.png shows, drawn again from the same rows: per quantity, log-log |error| against wall time of
+    # the 160 and 80 um runs, against Hertz (recomputed here from each run's value and its Hertz value) and
+    # against the ladder's two-level limit 2 q(80) - q(160); to rounding
+    shown = {}
+    plot(list(rows.values()), analysis, tmp_path, shown)
+    panels = shown["block.png"]
+    assert [p["title"] for p in panels] == ["contact time", "peak force", "contact radius",
+                                            "restitution (against Hertz: 1 - e)"]
+    assert all((p["xscale"], p["yscale"], p["ylabel"]) == ("log", "log", "|relative error|") for p in panels)
+    runs = sorted(rows.values(), key=lambda r: r["wall_time"])
+    for panel, key in zip(panels[:3], ("contact_time", "max_contact_force", "max_contact_radius"), strict=True):
+        (hertz_line,) = [v for k, v in panel["lines"].items() if "against Hertz" in k]
+        (limit_line,) = [v for k, v in panel["lines"].items() if "against h -> 0" in k]
+        ref = 2 * rows[80][key] - rows[160][key]
+        np.testing.assert_array_equal(hertz_line[0], [r["wall_time"] for r in runs])
+        np.testing.assert_allclose(hertz_line[1], [abs(r[key] / r["hertz"][key] - 1) for r in runs], rtol=1e-12)
+        np.testing.assert_allclose(limit_line[1], [abs(r[key] / ref - 1) for r in runs], rtol=1e-9)
     md = (out / "study.md").read_text()
     assert "## The thesis ball on a 3 cm steel block: Hertz error under refinement" in md
     with open(out / "study.csv", newline="") as fh:
@@ -327,9 +348,25 @@ def test_plastic_two_level_limit(plastic):
         assert coarse["errors"][key] == pytest.approx(coarse[key] / ref - 1, abs=1e-12), key
 
 
-def test_plastic_outputs(plastic):
-    _, _, out = plastic
-    assert (out / "plastic.png").stat().st_size > 10_000
+def test_plastic_outputs(plastic, tmp_path):
+    rows, analysis, out = plastic
+    assert (out / "plastic.png").exists()
+    # what plastic.png shows, drawn again from the same rows: restitution, dent and plastic work, log-log
+    # |error| against wall time of the mesh ladder against its two-level limit and against Thornton 1997
+    # (recomputed here from each run's value and Thornton's); to rounding
+    shown = {}
+    plot(list(rows.values()), analysis, tmp_path, shown)
+    panels = shown["plastic.png"]
+    assert len(panels) == 3 and all((p["xscale"], p["yscale"]) == ("log", "log") for p in panels)
+    runs = sorted(rows.values(), key=lambda r: r["wall_time"])
+    for panel, key in zip(panels, ("restitution", "permanent_dent", "plastic_dissipation"), strict=True):
+        (limit_line,) = [v for k, v in panel["lines"].items() if "h -> 0 limit" in k]
+        (thornton_line,) = [v for k, v in panel["lines"].items() if "Thornton" in k]
+        ref = 2 * rows[80][key] - rows[160][key]
+        np.testing.assert_array_equal(limit_line[0], [r["wall_time"] for r in runs])
+        np.testing.assert_allclose(limit_line[1], [abs(r[key] / ref - 1) for r in runs], rtol=1e-9)
+        th = analysis["thornton"][key]
+        np.testing.assert_allclose(thornton_line[1], [abs(r[key] / th - 1) for r in runs], rtol=1e-12)
     md = (out / "study.md").read_text()
     assert "## The elastoplastic ball (scenes/plastic.toml): restitution, dent and plastic work under refinement" in md
     assert "| Thornton 1997 (model, not a limit) |" in md

@@ -136,8 +136,8 @@ def figure_names(varies: Sequence[Vary], rows: Sequence[Mapping[str, Any]]) -> l
 
 
 def figure_data(fig) -> list[dict[str, Any]]:
-    """What a figure shows, per visible panel: its axis labels and scales and each labelled line's (x, y) data
-    as plotted (scaled to the axis unit)."""
+    """What a figure shows, per visible panel: its title, axis labels and scales and each labelled line's
+    (x, y) data as plotted (scaled to the axis unit)."""
     panels = []
     for ax in fig.axes:
         if not ax.get_visible():
@@ -147,7 +147,8 @@ def figure_data(fig) -> list[dict[str, Any]]:
             label = line.get_label()
             if not label.startswith("_"):
                 lines[label] = (np.asarray(line.get_xdata(), dtype=float), np.asarray(line.get_ydata(), dtype=float))
-        panels.append({"xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(), "xscale": ax.get_xscale(),
+        panels.append({"title": ax.get_title(), "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(),
+                       "xscale": ax.get_xscale(),
                        "yscale": ax.get_yscale(), "lines": lines})
     return panels
 
