@@ -125,6 +125,7 @@ def sweep_command(argv: list[str]) -> int:
     stopped by signal N (the interrupted cases wrote checkpoints; the resume line says how to go on).
     """
     from .errors import OutputError
+    from .run.outputs import outside_host_dirs
     from .sweep import SweepError, build_cases, parse_vary
     from .sweep.engine import run_sweep
 
@@ -163,6 +164,9 @@ def sweep_command(argv: list[str]) -> int:
                 raise SweepError(errors)
             cases = build_cases(args.scene, varies, args.overrides)
             out = args.out or Path(f"runs/{cases[0].scene.name}-sweep")
+            lost = outside_host_dirs(out)
+            if lost is not None:
+                raise OutputError(lost)
             outcome = run_sweep(cases, varies, out, comm, args.ranks_per_case, args.force, args.quiet,
                                 args.retry_failed, argv)
         except SweepError as exc:

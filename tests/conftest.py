@@ -38,6 +38,7 @@ class _FailuresOnly:
 
 @pytest.hookimpl(trylast=True)  # after the terminal plugin registered its reporter
 def pytest_configure(config):
+    config.addinivalue_line("markers", "xdmf_default: runs at the declared output.xdmf default (see _fields_xdmf)")
     rank, size = _mpi_rank()
     terminal = config.pluginmanager.get_plugin("terminalreporter")
     if size > 1 and rank > 0 and terminal is not None and hasattr(terminal, "_tw"):
@@ -61,6 +62,46 @@ def _collect_and_sync():
         pass
 
 
+def _xdmf_spec():
+    """The declaration of output.xdmf (config/schema.py's Spec), or None if it is not found."""
+    import dataclasses
+
+    from impact_fenicsx.config.scene import OutputConfig
+
+    spec = next((f.metadata.get("spec") for f in dataclasses.fields(OutputConfig) if f.name == "xdmf"), None)
+    return spec if hasattr(spec, "default") else None
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _fields_xdmf_off():
+    """Runs in the suite write fields.xdmf only when a test sets output.xdmf = true. The default (true) takes
+    a coarse drop from 0.08 s to 0.55 s (file-system waits: dolfinx rewrites the whole .xdmf at every frame)
+    and spends 7.8 s writing the 1435 frames of the stability suite's resting ball; the fast tests of
+    tests/test_stability.py and test_study.py took 70 s with it, 19 s without (measured 2026-12-20, load 3).
+    Tests of the default itself: marker xdmf_default, and tests/config (the declared defaults and their
+    documentation). run.py subprocesses: run_python (`xdmf_off`)."""
+    spec = _xdmf_spec()
+    if spec is None:
+        yield
+        return
+    declared = spec.default
+    object.__setattr__(spec, "default", False)
+    yield declared
+    object.__setattr__(spec, "default", declared)
+
+
+@pytest.fixture(autouse=True)
+def _fields_xdmf(request, _fields_xdmf_off):
+    """The declared output.xdmf default back for tests marked xdmf_default and those in tests/config."""
+    spec = _xdmf_spec()
+    if spec is None or not (request.node.get_closest_marker("xdmf_default") or request.path.parent.name == "config"):
+        yield
+        return
+    object.__setattr__(spec, "default", _fields_xdmf_off)
+    yield
+    object.__setattr__(spec, "default", False)
+
+
 def clean_env() -> dict[str, str]:
     """The environment for a child `mpirun`: os.environ without PMIx variables. This process's MPI (imported
     with dolfinx) started as a singleton and set PMIX_* in the C environment, which children inherit unless
@@ -76,10 +117,22 @@ def shared_tmp_path(tmp_path):
     return type(tmp_path)(MPI.COMM_WORLD.bcast(str(tmp_path), root=0))
 
 
+def xdmf_off(args: list[str]) -> list[str]:
+    """The arguments of a run of run.py (python3 ARGS) with output.xdmf=false unless they set it: see
+    `_fields_xdmf_off` (a resume keeps its scene's; report and sweep are left as they are: the sweep tests
+    compare with sweeps they start themselves)."""
+    if (args and str(args[0]).endswith("run.py") and str(args[1:2]) not in ("['report']", "['sweep']")
+            and "--resume" not in args and not any("output.xdmf" in str(a) for a in args)):
+        return [*args, "--set", "output.xdmf=false"]
+    return list(args)
+
+
 def run_python(args: list[str], ranks: int = 1, timeout: float = 600, cwd: Path = REPO,
                env: dict | None = None) -> subprocess.CompletedProcess:
-    """Run `python3 ARGS` (under `mpirun -n RANKS` when ranks > 1) and return the finished process."""
-    cmd = [sys.executable, *args]
+    """Run `python3 ARGS` (under `mpirun -n RANKS` when ranks > 1) and return the finished process.
+
+    A run or sweep of run.py that does not set output.xdmf gets output.xdmf=false (`xdmf_off`)."""
+    cmd = [sys.executable, *xdmf_off(args)]
     if ranks > 1:
         cmd = ["mpirun", "-n", str(ranks), *cmd]
     full_env = clean_env()

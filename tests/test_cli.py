@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import REPO, clean_env, run_python, summary_differences
+from conftest import REPO, clean_env, run_python, summary_differences, xdmf_off
 
 COARSE = str(REPO / "scenes" / "coarse.toml")
 # the thesis scheme at a small step: about 17 000 steps, several seconds, so that a signal lands mid-run
@@ -25,7 +25,7 @@ def _numbers_equal(a: dict, b: dict, rel: float = 1e-12) -> list[str]:
 
 
 def _start(args: list[str], ranks: int) -> subprocess.Popen:
-    cmd = [sys.executable, "run.py", *args]
+    cmd = [sys.executable, *xdmf_off(["run.py", *args])]  # as run_python runs them
     if ranks > 1:
         cmd = ["mpirun", "-n", str(ranks), *cmd]
     return subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

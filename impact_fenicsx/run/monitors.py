@@ -174,27 +174,31 @@ class StressMonitor:
 
     # -- checkpoints -------------------------------------------------------------------------------------
     def state(self) -> dict:
-        """What the run has accumulated, for a checkpoint: picklable; complete on rank 0, {} elsewhere.
+        """What the run has accumulated, for a checkpoint: plain data (numbers, strings, tuples, numeric
+        arrays: run/checkpoint.py's `encode`), the same dict on every rank. Changes nothing.
 
         Collective: the field of the peak max shear is each rank's own, so its parts are gathered (in rank
-        order) to rank 0. Everything else (history rows, recovery comparison, pending snapshot times, maxima)
-        is identical on all ranks, or, as the snapshot fields and the pressure history, held by rank 0 only.
-        Closes stress.xdmf if it is open, so that the file on disk is complete up to the checkpoint; the next
-        frame reopens it in append mode.
+        order) to every rank, and the snapshot fields, the pressure history (held by rank 0) and rank 0's wall
+        time are broadcast.
+        Everything else (history rows, recovery comparison, pending snapshot times, maxima) is identical on all
+        ranks. Call `close_files()` first so that stress.xdmf on disk is complete up to the checkpoint.
         """
-        peak_parts = self.comm.gather(self.peak[2], root=0)
-        opened = self.writer is not None and self.writer.opened
-        if self.writer is not None:
-            self.writer.close()
-        if self.comm.rank != 0:
-            return {}
+        peak_parts = self.comm.allgather(self.peak[2])
+        snapshots, pressure, wall_time = self.comm.bcast(
+            (self.snapshots, self.pressure, self.wall_time) if self.comm.rank == 0 else None, root=0)
         tau, t, _, force, a = self.peak
         return {"version": STATE_VERSION, "ranks": self.comm.size, "method": self.recovery.method,
                 "rows": list(self.rows), "comparison": list(self.comparison), "pending": list(self.pending),
-                "snapshots": {k: dict(v) for k, v in self.snapshots.items()},
-                "pressure": list(self.pressure), "peak": (tau, t, force, a), "peak_sigma": peak_parts,
+                "snapshots": {k: dict(v) for k, v in snapshots.items()},
+                "pressure": list(pressure), "peak": (tau, t, force, a), "peak_sigma": peak_parts,
                 "max_force": self.max_force, "max_radius": self.max_radius, "step": self._step,
-                "wall_time": self.wall_time, "xdmf_opened": opened}
+                "wall_time": wall_time, "xdmf_opened": self.writer is not None and self.writer.opened}
+
+    def close_files(self) -> None:
+        """Close stress.xdmf (if open), so that the file on disk is complete, before a checkpoint; the next
+        frame reopens it in append mode. Collective."""
+        if self.writer is not None:
+            self.writer.close()
 
     def restore(self, state: dict | None) -> None:
         """Put back what `state()` returned, in a monitor constructed on the resumed simulation. Collective.
@@ -208,20 +212,23 @@ class StressMonitor:
         comm = self.comm
         shared, problem, parts = None, None, None
         if comm.rank == 0:
-            if not isinstance(state, dict) or state.get("version") != STATE_VERSION:
-                problem = "the checkpoint holds no stress monitor state of this version"
-            elif state["ranks"] != comm.size or len(state["peak_sigma"]) != comm.size:
-                problem = (f"the stress monitor state was written by {state['ranks']} ranks, this run has "
-                           f"{comm.size}")
-            elif state["method"] != self.recovery.method:
-                problem = (f"the stress monitor state is of recovery {state['method']!r}, this run uses "
-                           f"{self.recovery.method!r}")
-            else:
-                shared = {k: state[k] for k in ("rows", "comparison", "pending", "peak", "max_force",
-                                                "max_radius", "step", "wall_time", "xdmf_opened")}
-                # the snapshot fields are rank 0's only (None elsewhere, as `_gather` leaves them)
-                shared["snapshots"] = {k: {**v, "sigma": None} for k, v in state["snapshots"].items()}
-                parts = state["peak_sigma"]
+            try:
+                if not isinstance(state, dict) or state.get("version") != STATE_VERSION:
+                    problem = "the checkpoint holds no stress monitor state of this version"
+                elif state["ranks"] != comm.size or len(state["peak_sigma"]) != comm.size:
+                    problem = (f"the stress monitor state was written by {state['ranks']} ranks, this run has "
+                               f"{comm.size}")
+                elif state["method"] != self.recovery.method:
+                    problem = (f"the stress monitor state is of recovery {state['method']!r}, this run uses "
+                               f"{self.recovery.method!r}")
+                else:
+                    shared = {k: state[k] for k in ("rows", "comparison", "pending", "peak", "max_force",
+                                                    "max_radius", "step", "wall_time", "xdmf_opened")}
+                    # the snapshot fields are rank 0's only (None elsewhere, as `_gather` leaves them)
+                    shared["snapshots"] = {k: {**v, "sigma": None} for k, v in state["snapshots"].items()}
+                    parts = state["peak_sigma"]
+            except (KeyError, TypeError, AttributeError) as exc:  # a malformed state: said on every rank
+                problem, shared, parts = f"its state is malformed ({type(exc).__name__}: {exc})", None, None
         problem, shared = comm.bcast((problem, shared), root=0)
         if problem is not None:
             raise CheckpointError(f"cannot resume the stress monitor: {problem}")
@@ -553,16 +560,20 @@ class PlasticityMonitor:
                                    "contact_radius": rep.contact_radius, "alpha": alpha, "von_mises": vm})
 
     def state(self) -> dict:
-        """For a checkpoint: complete on rank 0, {} elsewhere."""
-        if self.comm.rank != 0:
-            return {}
-        return {"version": PLASTIC_STATE_VERSION, "pending": list(self.pending), "snapshots": list(self.snapshots)}
+        """For a checkpoint: plain data, the same on every rank (the snapshots, rank 0's, broadcast).
+        Collective; changes nothing."""
+        snapshots = self.comm.bcast(self.snapshots if self.comm.rank == 0 else None, root=0)
+        return {"version": PLASTIC_STATE_VERSION, "pending": list(self.pending), "snapshots": list(snapshots)}
+
+    def close_files(self) -> None:
+        """Nothing open between frames (kept for the runner's uniform checkpoint)."""
 
     def restore(self, state: dict | None) -> None:
         """Put back what `state()` returned (read on rank 0, broadcast). Collective."""
         from ..errors import CheckpointError
 
         ok = self.comm.bcast(isinstance(state, dict) and state.get("version") == PLASTIC_STATE_VERSION
+                             and isinstance(state.get("pending"), list) and isinstance(state.get("snapshots"), list)
                              if self.comm.rank == 0 else None, root=0)
         if not ok:
             raise CheckpointError("cannot resume the plasticity monitor: the checkpoint holds no state of this "

@@ -10,6 +10,7 @@ failure names the path and the space left on its file system.
 from __future__ import annotations
 
 import errno
+import os
 import re
 import shutil
 from collections.abc import Callable
@@ -27,15 +28,35 @@ RUN_FILES = ("summary.json", "history.csv", "history.partial.csv", "error.txt", 
              "report.html", "fig_*.png", "checkpoint", "checkpoint.tmp", "checkpoint.old", ".*.tmp*")
 
 
+def outside_host_dirs(path: Path) -> str | None:
+    """Why `path` would be written inside the Debian 13 root of scripts/in-env rather than on this machine
+    (where the caller would never find it), or None when it is on this machine. On Debian 12 scripts/in-env
+    mounts only some folders of the machine into the root and lists them in IMPACT_FENICSX_HOST_DIRS (unset:
+    not in such a root, every path is the machine's)."""
+    listed = os.environ.get("IMPACT_FENICSX_HOST_DIRS")
+    if not listed:
+        return None
+    dirs = [Path(d) for d in listed.split(":") if d]
+    real = Path(os.path.realpath(path))
+    if any(real == d or d in real.parents for d in dirs):
+        return None
+    root = os.environ.get("IMPACT_FENICSX_ROOT_DIR", "")
+    return (f"{path} is not on this machine but inside the Debian 13 root of scripts/in-env ({root}{real}), where "
+            f"you would not find it: only {', '.join(map(str, dirs))} are mounted there; choose a folder under "
+            "one of them")
+
+
 def prepare_run_dir(path: Path, force: bool, comm: MPI.Comm) -> Path:
-    """Create the run folder; refuse an existing non-empty one unless `force`. Collective."""
+    """Create the run folder; refuse an existing non-empty one unless `force`, and one that scripts/in-env's
+    root would swallow (`outside_host_dirs`). Collective."""
     error = None
     if comm.rank == 0:
         try:
-            if path.exists() and any(path.iterdir()) and not force:
+            error = outside_host_dirs(path)
+            if error is None and path.exists() and any(path.iterdir()) and not force:
                 error = (f"run folder {path} already holds a run; choose another --out, or pass --force to "
                          "overwrite it")
-            else:
+            elif error is None:
                 if path.exists():  # --force: remove what an earlier run wrote (and only that)
                     for pattern in RUN_FILES:
                         for old in path.glob(pattern):
@@ -59,7 +80,10 @@ def has_frames_after(path: Path, t: float, comm: MPI.Comm) -> bool:
     def late() -> bool:
         if not path.exists():
             return False
-        times = [float(v) for v in re.findall(r'<Time Value="([^"]+)"', path.read_text())]
+        try:
+            times = [float(v) for v in re.findall(r'<Time Value="([^"]+)"', path.read_text())]
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise OutputError(f"cannot read the frame times of {path} (corrupt?): {exc}") from exc
         return any(v > t * (1 + 1e-12) for v in times)
 
     return comm.bcast(on_rank0(comm, late), root=0)

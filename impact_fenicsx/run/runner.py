@@ -13,6 +13,7 @@ run removed on every exit path, set-up included. Collective.
 from __future__ import annotations
 
 import logging
+import os
 import resource
 import signal
 import time
@@ -25,7 +26,7 @@ from ..errors import CheckpointError
 from ..files import atomic_write_text, write_csv, write_json
 from ..parallel import ErrorSettlement, on_rank0
 from .checkpoint import load_checkpoint, save_checkpoint
-from .outputs import FieldWriter, has_frames_after, prepare_run_dir
+from .outputs import RUN_FILES, FieldWriter, has_frames_after, prepare_run_dir
 from .timing import PHASES, Timers
 
 log = logging.getLogger("impact_fenicsx")
@@ -75,6 +76,10 @@ class StopControl:
 def describe(sim) -> None:
     """The set-up and the time-step advice, printed before stepping (rank 0)."""
     p, sc = sim.plan, sim.scene
+    log.info("model: %s%s (%s)", sim.kinematics,
+             f", {sim.symmetry} ball" if sim.symmetry else "", sc.kinematics_reason)
+    if sim.kinematics == "3d":
+        log.info("step solver: %s", sim.solver.describe())
     log.info("mesh: %d dofs, %d contact candidates out to r = %.3e m, refined to %.3e m within %.3e m%s",
              sim.ndofs, sim.pair.n, sim.cand.r[-1], sc.mesh.size_contact, p.refine_radius,
              " (generated)" if sim.mesh_generated else " (cached)")
@@ -199,7 +204,7 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
         sim.build()
         extra = {}
         if resume:
-            extra = load_checkpoint(sim, out)  # rank 0's extras ({} elsewhere)
+            extra = load_checkpoint(sim, out)  # the monitors' states, every file checked
             log.info("resumed from %s at step %d (t = %.4e s)", out / "checkpoint", sim.state.k, sim.state.t)
         describe(sim)
         if scene.output.xdmf:
@@ -214,7 +219,7 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
             monitors["plasticity"] = PlasticityMonitor(sim, out)
         if resume:
             for name, monitor in monitors.items():
-                monitor.restore(extra.get(name))  # read on rank 0, broadcast inside
+                monitor.restore(extra.get(name))  # rank 0's taken, broadcast inside
         progress = Progress(sim.plan.dt, sim.plan.expected_end, quiet)
         every = sim.plan.frame_every
         for rep in sim.steps():
@@ -227,6 +232,12 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
             signum, due = stop.poll(rep.step)
             if signum or due:
                 with timers.phase("output"):
+                    # the XDMF files closed, so that on disk they are complete up to the checkpoint (the next
+                    # frame appends to them)
+                    for _, writer in writers:
+                        writer.close()
+                    for monitor in monitors.values():
+                        monitor.close_files()
                     save_checkpoint(sim, out, extra={name: m.state() for name, m in monitors.items()} or None)
             if signum:
                 name = signal.Signals(signum).name
@@ -255,6 +266,8 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
 
             on_rank0(comm, build_report, out)
         report_result(summary)
+        if not quiet and comm.rank == 0:
+            report_files(out, scene.output.report)
         return summary
     except BaseException as exc:
         settlement.settle(exc)  # returns only when every rank failed alike (else the job is aborted)
@@ -292,3 +305,83 @@ def report_result(s: dict) -> None:
                  s["floor_velocity"])
     log.info("energy: max rise %.2e of initial, penetration %.2e m, %d steps, wall %.2f s on %d rank(s)",
              s["energy_max_rel_increase"], s["max_penetration"], s["nsteps"], s["wall_time"], s["ranks"])
+
+
+#: What each file of a run folder holds, for the end-of-run list (patterns as outputs.RUN_FILES).
+FILE_NOTES = (
+    ("summary.json", "the results (contact time, peak force, restitution, energy, ...)"),
+    ("history.csv", "time series: forces, energies, contact radius"),
+    ("scene.toml", "the scene as run (the input of --resume)"),
+    ("fields*.xdmf", "the ball's displacement and velocity, for ParaView"),
+    ("floor*.xdmf", "the floor's fields, for ParaView"),
+    ("stress*.xdmf", "the stress fields, for ParaView"),
+    ("*.h5", "the data of the .xdmf beside it"),
+    ("stress_history.csv", "stress maxima, yield volume, Perzyna rate"),
+    ("stress_recovery_comparison.csv", "the stress recoveries compared"),
+    ("stress_snapshots.npz", "stress fields at fixed times (for the report)"),
+    ("plastic_snapshots.npz", "the plastic zone at fixed times (for the report)"),
+    ("report.md", "the report"),
+    ("report.html", "the report, with its figures"),
+    ("fig_*.png", "a figure of the report"),
+    ("checkpoint", "the last checkpoint (for --resume)"),
+)
+
+
+def _size(path: Path) -> str:
+    n = sum(p.stat().st_size for p in path.rglob("*") if p.is_file()) if path.is_dir() else path.stat().st_size
+    for unit, scale in (("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            return f"{n / scale:.1f} {unit}"
+    return f"{n} B"
+
+
+def _shown(path: Path) -> str:
+    """A path as the user should type it: relative to the working directory when inside it."""
+    path = Path(os.path.abspath(path))
+    try:
+        return str(path.relative_to(Path.cwd())) or "."
+    except ValueError:
+        return str(path)
+
+
+def report_files(out: Path, report: bool) -> None:
+    """The end of a run on the console (rank 0): every file it wrote, and the next commands (ParaView on
+    fields.xdmf, `run.py report`)."""
+    from fnmatch import fnmatch
+
+    ours = [p for p in RUN_FILES if not p.startswith(".") and p not in ("checkpoint.tmp", "checkpoint.old")]
+    names = [p.name for p in out.iterdir() if any(fnmatch(p.name, pattern) for pattern in ours)]
+
+    def kind(name: str) -> int:
+        return next((i for i, (pattern, _) in enumerate(FILE_NOTES) if fnmatch(name, pattern)), len(FILE_NOTES))
+
+    names.sort(key=lambda n: (kind(n.removesuffix(".h5") + ".xdmf") if n.endswith(".h5") else kind(n),
+                              Path(n).stem, n.endswith(".h5")))
+    figures = [n for n in names if fnmatch(n, "fig_*.png")]
+    shown = _shown(out)
+    log.info("wrote %s/:", shown)
+    for name in names:
+        if name in figures[1:]:
+            continue
+        note = FILE_NOTES[kind(name)][1] if kind(name) < len(FILE_NOTES) else ""
+        if name in figures:
+            name, note = "fig_*.png", f"{len(figures)} figures of the report"
+        log.info("  %-32s %9s  %s", name + ("/" if (out / name).is_dir() else ""),
+                 _size(out / name) if "*" not in name else "", note)
+    repo = Path(__file__).resolve().parents[2]
+    in_env, run_py = _shown(repo / "scripts" / "in-env"), _shown(repo / "run.py")
+    log.info("next:")
+    xdmf = [n for n in names if fnmatch(n, "fields*.xdmf")]
+    if xdmf:
+        path = f"{shown}/{xdmf[0]}"
+        log.info("  paraview %s   # reader: Xdmf3 Reader (S); Apply; colour by displacement; "
+                 "filter Warp By Vector on displacement, scale factor 100 or more", path)
+        log.info("  pvpython   # >>> from paraview.simple import *; r = Xdmf3ReaderS(FileName=[%r]); "
+                 "print(r.PointData.keys(), r.TimestepValues[-1])", path)
+    else:
+        log.info("  (no fields.xdmf: output.xdmf = false; --set output.xdmf=true writes it for ParaView)")
+    if report:
+        log.info("  open %s/report.html   # the report (rebuild: %s python3 %s report %s)", shown, in_env, run_py,
+                 shown)
+    else:
+        log.info("  %s python3 %s report %s   # figures and report.md, report.html", in_env, run_py, shown)

@@ -156,3 +156,51 @@ def test_two_ranks_give_the_serial_stresses(tmp_path):
                 "plastic_energy_rate_integral"):
         assert s2[key] == pytest.approx(s1[key], rel=1e-6), key
     assert s2["max_shear_stress_position"] == pytest.approx(s1["max_shear_stress_position"], rel=1e-9)
+
+
+@pytest.mark.parallel
+def test_state_is_a_getter_alike_on_every_rank(shared_tmp_path):
+    """StressMonitor.state() mid-run changes nothing (stress.xdmf stays open; a second call gives the same
+    data) and gives every rank the same dict, the peak field's parts and rank 0's snapshots and pressures
+    included (compared as run/checkpoint.py writes them: JSON text and arrays, bit for bit); close_files()
+    is what closes stress.xdmf before a checkpoint."""
+    import hashlib
+
+    from mpi4py import MPI
+
+    from impact_fenicsx.config.scene import load_scene
+    from impact_fenicsx.run.checkpoint import encode
+    from impact_fenicsx.run.simulation import ImpactSimulation
+
+    comm = MPI.COMM_WORLD
+    scene = load_scene(REPO / "scenes" / "coarse.toml",
+                       ["stress.enabled=true", 'output.fields=["von_mises"]', "output.every=10"])
+    sim = ImpactSimulation(scene, comm)
+    monitor = monitors.StressMonitor(sim, shared_tmp_path)
+
+    def written(state) -> str:
+        arrays = {}
+        text = json.dumps(encode(state, arrays))
+        digest = hashlib.sha256(text.encode())
+        for name in sorted(arrays):
+            digest.update(name.encode() + np.ascontiguousarray(arrays[name]).tobytes())
+        return digest.hexdigest()
+
+    try:
+        for rep in sim.steps():
+            monitor.observe(rep)
+            if rep.step == 120:  # 26 us into the contact: nine snapshot times and 12 frames behind
+                break
+        assert monitor.writer.file is not None
+        first, second = monitor.state(), monitor.state()
+        assert monitor.writer.file is not None  # still open: state() closed nothing
+        assert written(first) == written(second)
+        assert len(first["snapshots"]) == 9 and len(first["pressure"]) == len(first["rows"]) == 20
+        assert all(s["sigma"] is not None for s in first["snapshots"].values())  # rank 0's, on every rank
+        assert len(first["peak_sigma"]) == comm.size
+        assert len(set(comm.allgather(written(first)))) == 1
+        monitor.close_files()
+        assert monitor.writer.file is None and monitor.writer.opened  # the next frame appends
+    finally:
+        monitor.destroy()
+        sim.destroy()

@@ -4,9 +4,12 @@ free-space check before each HDF5 write."""
 from __future__ import annotations
 
 import collections
+import logging
+from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO
 from mpi4py import MPI
 
 from impact_fenicsx.errors import OutputError
@@ -159,3 +162,95 @@ def test_checked_write_names_the_file(tmp_path):
 
     with pytest.raises(OutputError, match=r"cannot write .*fields\.h5: Failed to write HDF5.* kB free"):
         outputs.checked_write(tmp_path / "fields.h5", hdf5_failure)
+
+
+COARSE = REPO / "scenes" / "coarse.toml"
+
+
+class _Lines(logging.Handler):
+    def __init__(self):
+        super().__init__(logging.INFO)
+        self.lines: list[str] = []
+
+    def emit(self, record):
+        self.lines.append(record.getMessage())
+
+
+def _run_logged(out, quiet: bool):
+    """run_scene on the coarse drop at its defaults; (summary, the console lines of the run)."""
+    from impact_fenicsx.config.scene import load_scene
+    from impact_fenicsx.run.runner import run_scene
+
+    logger, handler = logging.getLogger("impact_fenicsx"), _Lines()
+    level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    try:
+        scene = load_scene(COARSE)
+        assert scene.output.xdmf is True  # nothing set: the default
+        return run_scene(scene, out, COMM, force=True, quiet=quiet), handler.lines
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+
+
+@pytest.mark.xdmf_default
+@pytest.mark.parallel
+def test_the_default_run_writes_fields_xdmf_that_opens(shared_tmp_path):
+    """The coarse drop at its defaults writes fields.xdmf: the XDMF names the mesh and a time series of
+    displacement and velocity in fields.h5, every dataset it names is there with the shape it says, the mesh
+    reads back with dolfinx, and the frames come every round(t_c / (100 dt)) steps: about
+    output.frames_per_contact (100) in the predicted contact time."""
+    import xml.etree.ElementTree as ET
+
+    import h5py
+    from dolfinx import io
+
+    out = shared_tmp_path / "run"
+    s, lines = _run_logged(out, quiet=False)
+    root = ET.parse(out / "fields.xdmf").getroot()
+    grids = root.find("Domain").findall("Grid")
+    mesh = next(g for g in grids if g.get("GridType") == "Uniform")
+    series = {g.get("Name"): g for g in grids if g.get("CollectionType") == "Temporal"}
+    assert set(series) == {"displacement", "velocity"}
+    items = [mesh.find("Topology/DataItem"), mesh.find("Geometry/DataItem")]
+    times = {}
+    for name, grid in series.items():
+        frames = grid.findall("Grid")
+        times[name] = [float(f.find("Time").get("Value")) for f in frames]
+        items += [f.find("Attribute/DataItem") for f in frames]
+    with h5py.File(out / "fields.h5", "r") as h5:
+        for item in items:
+            file, dataset = item.text.strip().split(":")
+            assert file == "fields.h5"
+            shape = tuple(int(n) for n in item.get("Dimensions").split())
+            assert h5[dataset].shape == shape, dataset
+    nodes, cells = (int(items[i].get("Dimensions").split()[0]) for i in (1, 0))
+    assert all(int(item.get("Dimensions").split()[0]) == nodes for item in items[2:])  # nodal, every frame
+    with io.XDMFFile(COMM, str(out / "fields.xdmf"), "r") as xdmf:
+        msh = xdmf.read_mesh(name="mesh")
+    assert msh.geometry.index_map().size_global == nodes and msh.topology.index_map(2).size_global == cells
+    # the cadence: frames every `every` steps from t = 0 (the plan's rounding of t_c / (100 dt))
+    t_c, dt = s["hertz"]["contact_time"], s["dt"]
+    every = max(1, round(t_c / dt / 100))
+    assert times["displacement"] == times["velocity"]
+    t = np.array(times["displacement"])
+    assert t[0] == 0.0 and len(t) == s["nsteps"] // every + 1
+    np.testing.assert_allclose(np.diff(t), every * dt, rtol=1e-9)  # accumulated t = k dt: rounding only
+    # here t_c = 214.0 dt: every = 2, 107 frames per predicted contact time (100 but for the rounding of
+    # every, |2 - 2.14| / 2 = 7 %)
+    per_contact = t_c / (every * dt)
+    assert per_contact == pytest.approx(100, rel=abs(every - t_c / dt / 100) / every + 1e-9)
+    # the end of the run on the console (rank 0): every file written, then ParaView and run.py report
+    if COMM.rank == 0:
+        text = "\n".join(lines)
+        start = next(i for i, line in enumerate(lines) if line.startswith("wrote "))
+        listed = [line.split()[0] for line in lines[start + 1:] if line.startswith("  ") and "next" not in line]
+        names = listed[: listed.index("paraview")] if "paraview" in listed else listed
+        assert set(names) == {"summary.json", "history.csv", "scene.toml", "fields.xdmf", "fields.h5"}
+        assert names[0] == "summary.json"
+        assert f"  paraview {out}/fields.xdmf   # reader: Xdmf3 Reader (S)" in text and "Warp By Vector" in text
+        assert f"Xdmf3ReaderS(FileName=['{out}/fields.xdmf'])" in text  # the pvpython line
+        assert f"in-env python3 {'run.py' if Path.cwd() == REPO else REPO / 'run.py'} report {out}" in text
+    _, quiet_lines = _run_logged(shared_tmp_path / "quiet", quiet=True)
+    assert not [line for line in quiet_lines if line.startswith(("wrote ", "next:"))]  # --quiet: none of it

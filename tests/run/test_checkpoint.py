@@ -1,0 +1,248 @@
+"""Checkpoints from someone else (run/checkpoint.py): plain data only, every file checked, a bad one named on
+every rank; the monitors' state round-trips through JSON and npz exactly. 1 and 2 ranks."""
+
+from __future__ import annotations
+
+import json
+import math
+import pickle
+import re
+import shutil
+
+import numpy as np
+import pytest
+from conftest import REPO
+from mpi4py import MPI
+
+from impact_fenicsx.errors import CheckpointError
+from impact_fenicsx.run import checkpoint
+
+COMM = MPI.COMM_WORLD
+COARSE = REPO / "scenes" / "coarse.toml"
+AT_STEP = 30  # a checkpoint in mid-flight, before the contact (a second)
+
+
+def _scene():
+    from impact_fenicsx.config.scene import load_scene
+
+    return load_scene(COARSE)
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    """A run folder holding the checkpoint of the coarse drop at step AT_STEP (written once), and the loop
+    state there. Collective."""
+    from impact_fenicsx.run.simulation import ImpactSimulation
+
+    folder = tmp_path_factory.mktemp("written") if COMM.rank == 0 else None
+    folder = type(tmp_path_factory.getbasetemp())(COMM.bcast(str(folder), root=0))
+    sim = ImpactSimulation(_scene(), COMM)
+    try:
+        for rep in sim.steps():
+            if rep.step == AT_STEP:
+                extra = {"stress": {"rows": [(0.0, 1.5, 2), (1e-7, -math.inf, 3)], "peak": (1.0, None, "x"),
+                                    "snapshots": {5e-6: {"sigma": np.arange(6.0).reshape(3, 2)}},
+                                    "pressure": [np.ones(3), np.zeros(3)]}}
+                checkpoint.save_checkpoint(sim, folder, extra=extra)
+                return folder, rep.time
+    finally:
+        sim.destroy()
+    raise AssertionError("the run ended before the checkpoint step")
+
+
+@pytest.fixture
+def copy(written, shared_tmp_path):
+    """A fresh copy of the written run folder, to spoil. Collective."""
+    folder = shared_tmp_path / "run"
+    if COMM.rank == 0:
+        shutil.copytree(written[0], folder)
+    COMM.Barrier()
+    return folder
+
+
+def _resume(folder):
+    """load_checkpoint into a new simulation of the same scene: (extra, loop time). Collective."""
+    from impact_fenicsx.run.simulation import ImpactSimulation
+
+    sim = ImpactSimulation(_scene(), COMM)
+    try:
+        extra = checkpoint.load_checkpoint(sim, folder)
+        return extra, sim.state.t
+    finally:
+        sim.destroy()
+
+
+def _on_rank0(fn):
+    """fn() on rank 0, then every rank in step."""
+    if COMM.rank == 0:
+        fn()
+    COMM.Barrier()
+
+
+def _relist(folder, name):
+    """Enter a changed file's size and SHA-256 in meta.json, as an author who wanted it read would."""
+    meta_path = folder / "checkpoint" / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    meta["files"][name] = checkpoint._file_entry(folder / "checkpoint" / name)
+    meta_path.write_text(json.dumps(meta))
+
+
+def test_the_monitor_state_round_trips_exactly():
+    """Tuples, float dict keys, None, infinities, strings, arrays and a history of like arrays: decode gives
+    back an equal object of the same types (floats through JSON's repr: bit for bit)."""
+    state = {"rows": [(0.1, 2, "tau"), (1 / 3, -math.inf, None)], "peak": (1e-300, 7),
+             "snapshots": {5e-6: {"sigma": np.linspace(0, 1, 8).reshape(4, 2), "time": 4.99e-6}, 2.5e-5: {}},
+             "pressure": [np.arange(3.0), np.arange(3.0) / 7], "parts": [np.ones(2), np.ones(3), None],
+             "flag": True, "empty": [], "ints": np.int64(3)}
+    arrays = {}
+    data = json.loads(json.dumps(checkpoint.encode(state, arrays)))
+    back = checkpoint.decode(data, arrays)
+    assert back["rows"] == state["rows"] and type(back["rows"][0]) is tuple
+    assert back["peak"] == state["peak"] and back["flag"] is True and back["empty"] == [] and back["ints"] == 3
+    assert sorted(back["snapshots"]) == [5e-6, 2.5e-5]  # float keys, exact
+    np.testing.assert_array_equal(back["snapshots"][5e-6]["sigma"], state["snapshots"][5e-6]["sigma"])
+    assert back["snapshots"][5e-6]["time"] == 4.99e-6
+    # sigma, the two pressures stacked into one array, the two parts of unlike shapes
+    assert len(back["pressure"]) == 2 and len(arrays) == 4
+    for a, b in zip(back["pressure"], state["pressure"], strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert back["parts"][2] is None and back["parts"][1].shape == (3,)
+
+
+@pytest.mark.parametrize("bad", [np.array([{}], dtype=object), object(), {1, 2}])
+def test_only_plain_data_goes_into_a_checkpoint(bad):
+    with pytest.raises(TypeError, match="cannot store"):
+        checkpoint.encode({"x": [bad]}, {})
+
+
+@pytest.mark.parallel
+def test_an_intact_checkpoint_resumes(written, copy):
+    extra, t = _resume(copy)
+    assert t == written[1]  # the loop time of the step it was written at, exactly
+    assert extra["stress"]["rows"] == [(0.0, 1.5, 2), (1e-7, -math.inf, 3)]  # on every rank
+    np.testing.assert_array_equal(extra["stress"]["snapshots"][5e-6]["sigma"], np.arange(6.0).reshape(3, 2))
+    assert not list(copy.glob("checkpoint/*.pkl"))
+
+
+@pytest.mark.parallel
+def test_a_truncated_rank_file_is_named_on_every_rank(copy):
+    """The last rank's file cut in half: every rank reads every rank file, so every rank stops with the
+    same error naming it (no rank waits for another), before any state is touched."""
+    name = f"rank{COMM.size - 1}.npz"
+    path = copy / "checkpoint" / name
+    size = path.stat().st_size
+    _on_rank0(lambda: path.write_bytes(path.read_bytes()[: size // 2]))
+    with pytest.raises(CheckpointError, match=rf"{name} has {size // 2} bytes, the checkpoint wrote {size}"):
+        _resume(copy)
+
+
+@pytest.mark.parallel
+def test_a_truncated_file_listed_anew_is_still_named(copy):
+    """Truncated, and meta.json made to agree: np.load's own failure (BadZipFile) then names the file."""
+    name = f"rank{COMM.size - 1}.npz"
+    path = copy / "checkpoint" / name
+
+    def spoil():
+        path.write_bytes(path.read_bytes()[:-100])
+        _relist(copy, name)
+
+    _on_rank0(spoil)
+    with pytest.raises(CheckpointError, match=rf"cannot read .*{name}: BadZipFile.*\(truncated or corrupt\)"):
+        _resume(copy)
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("name", ["rank0.npz", "monitors.npz"])
+def test_a_pickle_is_never_loaded(copy, name, shared_tmp_path):
+    """A file replaced by a pickle that would create a file when unpickled, and listed in meta.json with its
+    right size and digest: refused as pickled data, and the marker file never appears."""
+    marker = shared_tmp_path / "the-pickle-ran"
+    path = copy / "checkpoint" / name
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    def spoil():
+        path.write_bytes(pickle.dumps(Payload()))
+        _relist(copy, name)
+
+    _on_rank0(spoil)
+    with pytest.raises(CheckpointError, match=rf"{name} holds pickled data, which a resume never loads"):
+        _resume(copy)
+    assert not marker.exists()
+
+
+@pytest.mark.parallel
+def test_an_object_array_in_an_npz_is_refused(copy):
+    name = "monitors.npz"
+    path = copy / "checkpoint" / name
+
+    def spoil():
+        np.savez(path, a0=np.array([{"x": 1}], dtype=object))
+        _relist(copy, name)
+
+    _on_rank0(spoil)
+    with pytest.raises(CheckpointError, match=rf"{name} holds pickled data"):
+        _resume(copy)
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("name", ["rank0.npz", "monitors.json", "monitors.npz"])
+def test_a_missing_file_is_named(copy, name):
+    _on_rank0(lambda: (copy / "checkpoint" / name).unlink())
+    with pytest.raises(CheckpointError, match=rf"{copy / 'checkpoint' / name} is missing"):
+        _resume(copy)
+
+
+@pytest.mark.parallel
+def test_a_corrupt_meta_json_is_named(copy):
+    path = copy / "checkpoint" / "meta.json"
+    _on_rank0(lambda: path.write_text(path.read_text()[:-10]))
+    with pytest.raises(CheckpointError, match=r"cannot read .*meta\.json: .*\(truncated or corrupt\)"):
+        _resume(copy)
+
+
+@pytest.mark.parallel
+def test_a_changed_file_is_refused(copy):
+    """Same size, one byte flipped: the SHA-256 differs."""
+    path = copy / "checkpoint" / "monitors.json"
+
+    def spoil():
+        text = path.read_text()
+        path.write_text(text.replace("1.5", "2.5", 1))
+
+    _on_rank0(spoil)
+    with pytest.raises(CheckpointError, match=r"monitors\.json is not the file the checkpoint wrote"):
+        _resume(copy)
+
+
+@pytest.mark.parallel
+def test_a_checkpoint_of_the_pickling_format_is_refused_unread(copy, shared_tmp_path):
+    """A checkpoint of format 2 (its monitors in extra.pkl): refused by its version, the pickle never
+    opened."""
+    marker = shared_tmp_path / "the-pickle-ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    def spoil():
+        meta_path = copy / "checkpoint" / "meta.json"
+        meta = json.loads(meta_path.read_text())
+        meta["version"] = 2
+        meta_path.write_text(json.dumps(meta))
+        (copy / "checkpoint" / "extra.pkl").write_bytes(pickle.dumps(Payload()))
+
+    _on_rank0(spoil)
+    with pytest.raises(CheckpointError, match="it is of format 2, this version reads 3"):
+        _resume(copy)
+    assert not marker.exists()
+
+
+def test_no_pickle_in_checkpoint_reading():
+    """The module that reads run folders imports no pickle and loads npz files with allow_pickle=False only."""
+    source = (REPO / "impact_fenicsx" / "run" / "checkpoint.py").read_text()
+    assert "import pickle" not in source and "pickle.load" not in source
+    calls = re.findall(r"np\.load\(([^)]*\)[^)]*)\)", source)
+    assert len(calls) == 1 and all("allow_pickle=False" in c for c in calls), calls
