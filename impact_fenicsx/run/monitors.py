@@ -179,9 +179,9 @@ class StressMonitor:
 
         Collective: the field of the peak max shear is each rank's own, so its parts are gathered (in rank
         order) to every rank, and the snapshot fields, the pressure history (held by rank 0) and rank 0's wall
-        time are broadcast.
-        Everything else (history rows, recovery comparison, pending snapshot times, maxima) is identical on all
-        ranks. Call `close_files()` first so that stress.xdmf on disk is complete up to the checkpoint.
+        time are broadcast. Everything else (history rows, recovery comparison, pending snapshot times,
+        maxima) is identical on all ranks. Call `close_files()` first so that stress.xdmf on disk is complete
+        up to the checkpoint.
         """
         peak_parts = self.comm.allgather(self.peak[2])
         snapshots, pressure, wall_time = self.comm.bcast(

@@ -246,3 +246,20 @@ def test_no_pickle_in_checkpoint_reading():
     assert "import pickle" not in source and "pickle.load" not in source
     calls = re.findall(r"np\.load\(([^)]*\)[^)]*)\)", source)
     assert len(calls) == 1 and all("allow_pickle=False" in c for c in calls), calls
+
+
+@pytest.mark.parallel
+def test_a_file_bad_for_one_rank_only_ends_every_rank(copy, monkeypatch):
+    """A file only the last rank cannot read (a folder not shared alike): that rank's error, named, on every
+    rank, instead of the others waiting in the next collective."""
+    real = checkpoint.read_npz
+
+    def unreadable_here(path, entry):
+        if COMM.rank == COMM.size - 1 and path.name == "monitors.npz":
+            raise CheckpointError(f"cannot resume: {path} is missing")
+        return real(path, entry)
+
+    monkeypatch.setattr(checkpoint, "read_npz", unreadable_here)
+    prefix = f"rank {COMM.size - 1}: " if COMM.size > 1 and COMM.rank != COMM.size - 1 else ""
+    with pytest.raises(CheckpointError, match=rf"^{prefix}cannot resume: .*monitors\.npz is missing$"):
+        _resume(copy)
