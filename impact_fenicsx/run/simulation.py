@@ -183,7 +183,7 @@ class ImpactSimulation:
                 from ..solve.active_set import ActiveSetStep
 
                 given = sc._raw.get("solver", {}) if isinstance(sc._raw, dict) else {}
-                defaults = tuple(k for k in ("ksp_type", "pc_type") if k not in given)
+                defaults = tuple(k for k in ("ksp_type", "pc_type", "rtol") if k not in given)
                 self.solver = ActiveSetStep(self.bodies, self.pair, sc.contact, sc.solver, comm, self.scope,
                                             self.timers, defaults)
                 self._outside = _OutsideNodes(ball, self.cand)
