@@ -627,10 +627,28 @@ class ImpactSimulation:
             motion = self.ball.rigid_body_motion(self.symmetry)
             out["velocity_final"] = [float(c) for c in motion["velocity"]]
             out["angular_velocity_final"] = [float(c) for c in motion["angular_velocity"]]
+            self._rotation_warning(float(np.linalg.norm(motion["angular_velocity"])))
         else:  # a body of revolution moves along its axis and does not turn
             out["velocity_final"] = [0.0, 0.0, float(self.ball.mean_vertical_velocity())]
             out["angular_velocity_final"] = [0.0, 0.0, 0.0]
         return out
+
+    def _rotation_warning(self, spin: float) -> None:
+        """Small-strain kinematics turn a body by u = theta (e x X), which is no rigid rotation: its exact strain
+        is about theta^2 / 2, so the linear model moves the surface by up to R theta^2 / 2 against a true rotation
+        (Bathe, Finite Element Procedures, sec. 6.2). Warn when that exceeds 1 % of the indentation; theta is the
+        final spin times the run's time (the rotation of a spin kept over the whole run)."""
+        theta = spin * self.state.t
+        shape = 0.5 * self.scene.ball.radius * theta**2
+        delta = max(self.state.max_indentation, self.scene.mesh.size_contact * 1e-3)
+        if shape > 0.01 * delta:
+            text = (f"the ball turns by about {theta:.3e} rad over the run ({spin:.4g} rad/s for "
+                    f"{self.state.t:.3e} s): small-strain kinematics make its rotation a shear, off a rigid "
+                    f"rotation by R theta^2 / 2 = {shape:.3e} m, {shape / delta:.1%} of the indentation "
+                    f"{delta:.3e} m: beyond about 1 % the contact geometry of a spinning ball is off by that much")
+            if text not in self.warnings:
+                self.warnings.append(text)
+                log.warning("warning: %s", text)
 
     def _solver_summary(self) -> dict:
         """What the step solver reports: its kind, KSP, LCP or Newton counts."""

@@ -122,6 +122,10 @@ def test_free_flight_of_a_spinning_ball():
         # the rotation the run saw, and the shape error a finite rotation would have made (R theta^2 / 2)
         theta = float(np.linalg.norm(w0)) * sim.state.t
         assert theta < 0.05
+        summary = sim.summary()
+        assert summary["angular_velocity_final"] == pytest.approx(w0, rel=1e-9)
+        # R theta^2 / 2 = 0.8 um against no indentation: the run says so
+        assert any("R theta^2 / 2" in w for w in summary["warnings"])
     finally:
         sim.destroy()
 
