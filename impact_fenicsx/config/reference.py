@@ -46,6 +46,8 @@ CONDITIONS = {
     "always": "",
     "linear": "linear step",
     "newton": "Newton step",
+    "3d": "3D model",
+    "lcp": "linear step or 3D model",
     "j2": "ball.model = 'j2'",
     "floor": "deformable floor",
     "absorbing": "floor.support = 'absorbing'",
@@ -64,6 +66,7 @@ CONDITIONS = {
 CONDITION_NOTES = {
     "linear": "the precomputed linear step: every body elastic and solver.step = 'auto' or 'linear'",
     "newton": "the Newton step: a j2 ball or floor, or solver.step = 'newton'",
+    "3d": "geometry.kinematics resolved to '3d' (the active-set step with CG + GAMG; neither linear nor Newton)",
     "floor": "floor.model = 'elastic' or 'j2'",
     "checkpoint": "output.checkpoint_every given (a sweep's cases: every 60 s), or a signal",
 }
@@ -74,7 +77,10 @@ def conditions(scene) -> set[str]:
     ball_j2 = scene.ball.model == "j2"
     floor_j2 = scene.floor.model == "j2"
     newton = scene.solver.step == "newton" or (scene.solver.step == "auto" and (ball_j2 or floor_j2))
-    out = {"always", "newton" if newton else "linear"}
+    three_d = scene.kinematics == "3d"
+    out = {"always", "3d" if three_d else "newton" if newton else "linear"}
+    if three_d or not newton:
+        out.add("lcp")
     flags = {
         "j2": ball_j2,
         "floor": scene.floor.deformable,
@@ -107,6 +113,13 @@ FILES = (
     Entry("floor.h5", "", "the data of floor.xdmf", "floor_xdmf"),
     Entry("plastic_snapshots.npz", "", "the plastic zone at several times and the residual stress, for the "
           "report", "j2"),
+    Entry("contact_patch.npz", "", "the contact patch of a 3D run, for the report's pressure map p_i = F_i / w_i: "
+          "the candidates' reference `x`, `y`, `z` (m) and lumped contact areas `weights` w_i (m^2, of the "
+          "modelled part), `copies` (parts that make the whole ball) and `symmetry`; at about 30 `times` (s, "
+          "`steps`) per Hertz contact time while the ball touches, every one a history.csv row, the nodal "
+          "contact forces `forces` (N, times x candidates, modelled part) and `contact_force` (N, the whole "
+          "ball's: copies x their sum); and `peak_time`, `peak_step`, `peak_contact_force`, `peak_forces` of the "
+          "step of the peak force", "3d"),
     Entry("stress_history.csv", "", "the stress monitor's samples: peak max shear and von Mises stress with "
           "their positions, yield volumes, the Perzyna rate (docs/stress.md)", "stress"),
     Entry("stress_recovery_comparison.csv", "", "the three stress recoveries side by side at the snapshot "
@@ -192,13 +205,17 @@ SUMMARY = (
     Entry("final_time", "s", "time at the end of the run"),
     Entry("end_reason", "", "why the run ended: 'end time', 'no separation' or 'max_steps'"),
     Entry("scheme", "", "the time scheme (contact.scheme)"),
-    Entry("step_solver", "", "'linear' or 'newton'"),
-    Entry("contact_solver", "", "the LCP solver ('tao/tron', 'pgs', 'active_set') or 'semismooth_newton'"),
+    Entry("step_solver", "", "'linear', 'newton' or 'active_set' (3D)"),
+    Entry("contact_solver", "", "the LCP solver ('tao/tron', 'pgs', 'active_set'), 'semismooth_newton', or "
+          "'primal_dual_active_set' (3D)"),
     Entry("ksp", "", "KSP/PC of the step solve, e.g. 'preonly/lu'"),
     Entry("ksp_iterations", "", "KSP iterations over the run"),
     Entry("delassus_ksp_iterations", "", "KSP iterations of building the Delassus matrix", "linear"),
-    Entry("lcp_solves", "", "steps that solved an LCP (a node could touch)", "linear"),
-    Entry("lcp_iterations", "", "LCP iterations over the run", "linear"),
+    Entry("lcp_solves", "", "steps that solved an LCP (a node could touch)", "lcp"),
+    Entry("lcp_iterations", "", "LCP (or active-set) iterations over the run", "lcp"),
+    Entry("ksp_iterations_per_solve", "1", "KSP iterations per linear solve", "3d"),
+    Entry("linear_solves", "", "linear solves of the active-set step over the run", "3d"),
+    Entry("pc_setup_wall_time", "s", "wall time of setting up the preconditioner", "3d"),
     Entry("newton_iterations", "", "Newton iterations over the run", "newton"),
     Entry("newton_iterations_per_step", "1", "Newton iterations per step", "newton"),
     Entry("newton_factorisations", "", "factorisations of the step matrix", "newton"),

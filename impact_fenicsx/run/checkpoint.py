@@ -228,9 +228,13 @@ def _read_json(path: Path, entry=None):
 
 def _match(keys_saved: np.ndarray, keys_mine: np.ndarray, what: str, path: Path) -> np.ndarray:
     """Row of each of my coordinates among the saved ones (the same floats: both runs read the same mesh)."""
-    keys = np.ascontiguousarray(keys_saved).view(np.complex128).ravel()
+    def rows(a: np.ndarray) -> np.ndarray:  # one opaque key per row, of any width (2D: r, z; 3D: x, y, z)
+        a = np.ascontiguousarray(a)
+        return a.view(np.dtype((np.void, a.itemsize * a.shape[1]))).ravel()
+
+    keys = rows(keys_saved)
     order = np.argsort(keys)
-    mine = np.ascontiguousarray(keys_mine).view(np.complex128).ravel()
+    mine = rows(keys_mine)
     pos = np.minimum(np.searchsorted(keys[order], mine), len(keys) - 1)
     if not np.array_equal(keys[order][pos], mine):
         raise CheckpointError(f"cannot resume from {path}: its {what} are not those of this mesh")

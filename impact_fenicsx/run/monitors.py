@@ -609,3 +609,108 @@ class PlasticityMonitor:
 
     def destroy(self) -> None:
         """Nothing to free (kept for the runner's uniform clean-up)."""
+
+
+#: Records of the contact patch per Hertz contact time (`ContactPatchMonitor`): 20-40 over a contact.
+PATCH_RECORDS_PER_CONTACT = 30
+#: Version of `ContactPatchMonitor.state()`.
+PATCH_STATE_VERSION = 1
+
+
+class ContactPatchMonitor:
+    """The contact patch of a 3D run: the candidates' reference x, y and lumped areas w_i (m^2) once, and the
+    nodal contact forces F_i (N, of the modelled part, candidate order) at a cadence of about
+    `PATCH_RECORDS_PER_CONTACT` records per Hertz contact time while the ball touches (a multiple of the
+    history cadence, so that every record is a history.csv row), and at the step of the peak force; written as
+    contact_patch.npz for the report's pressure map p_i = F_i / w_i. Collective on sim.comm (the forces are
+    identical on all ranks; rank 0 writes); reads the StepReports, changes nothing.
+    """
+
+    def __init__(self, sim, out: Path):
+        self.sim, self.out, self.comm = sim, Path(out), sim.comm
+        plan = sim.plan
+        t_ref = plan.hertz["contact_time"] if plan.hertz else plan.expected_end
+        per = max(1, round(t_ref / (PATCH_RECORDS_PER_CONTACT * plan.dt) / plan.history_every))
+        self.every = per * plan.history_every  # steps between records
+        cand = sim.cand
+        self.x, self.y, self.z = (np.asarray(a, dtype=float).copy() for a in (cand.x, cand.y, cand.z))
+        self.weights = np.asarray(sim.weights, dtype=float).copy()
+        self.copies = int(sim.copies)
+        self.symmetry = sim.symmetry or "none"
+        self.steps: list[int] = []
+        self.times: list[float] = []
+        self.forces: list[npt.NDArray[np.float64]] = []
+        self.peak = (0.0, 0.0, 0, np.zeros(cand.n))  # (whole-ball force N, time s, step, nodal forces N)
+
+    def observe(self, rep) -> None:
+        """Record the nodal forces when due and keep those of the peak force. Collective (no communication)."""
+        if rep.contact_force <= 0.0:
+            return
+        if rep.contact_force > self.peak[0]:
+            self.peak = (float(rep.contact_force), float(rep.time), int(rep.step), np.array(rep.forces, dtype=float))
+        if rep.step % self.every == 0:
+            self.steps.append(int(rep.step))
+            self.times.append(float(rep.time))
+            self.forces.append(np.array(rep.forces, dtype=float))
+
+    def state(self) -> dict:
+        """For a checkpoint: plain data, the same on every rank (rank 0's broadcast). Collective; changes
+        nothing."""
+        steps, times, forces, peak = self.comm.bcast(
+            (self.steps, self.times, self.forces, self.peak) if self.comm.rank == 0 else None, root=0)
+        return {"version": PATCH_STATE_VERSION, "n": int(self.x.size), "every": self.every,
+                "steps": list(steps), "times": list(times), "forces": list(forces),
+                "peak": (peak[0], peak[1], peak[2]), "peak_forces": peak[3]}
+
+    def close_files(self) -> None:
+        """Nothing open between records (kept for the runner's uniform checkpoint)."""
+
+    def restore(self, state: dict | None) -> None:
+        """Put back what `state()` returned (read on rank 0, broadcast). Raises CheckpointError on every rank
+        if rank 0 has no usable state. Collective."""
+        from ..errors import CheckpointError
+
+        problem, shared = None, None
+        if self.comm.rank == 0:
+            try:
+                if not isinstance(state, dict) or state.get("version") != PATCH_STATE_VERSION:
+                    problem = "the checkpoint holds no contact patch state of this version"
+                elif state["n"] != self.x.size or state["every"] != self.every:
+                    problem = (f"the contact patch state has {state['n']} candidates every {state['every']} "
+                               f"steps, this run {self.x.size} every {self.every}")
+                else:
+                    forces = [np.asarray(f, dtype=float) for f in state["forces"]]
+                    peak_forces = np.asarray(state["peak_forces"], dtype=float)
+                    if any(f.shape != self.x.shape for f in forces) or peak_forces.shape != self.x.shape:
+                        problem = "the contact patch state's forces do not fit this run's candidates"
+                    else:
+                        f, t, k = state["peak"]
+                        shared = ([int(s) for s in state["steps"]], [float(s) for s in state["times"]], forces,
+                                  (float(f), float(t), int(k), peak_forces))
+            except (KeyError, TypeError, ValueError) as exc:
+                problem = f"its state is malformed ({type(exc).__name__}: {exc})"
+        problem, shared = self.comm.bcast((problem, shared), root=0)
+        if problem is not None:
+            raise CheckpointError(f"cannot resume the contact patch monitor: {problem}")
+        self.steps, self.times, self.forces, self.peak = list(shared[0]), list(shared[1]), list(shared[2]), shared[3]
+
+    def finish(self) -> dict:
+        """Write contact_patch.npz (rank 0); returns nothing for the summary. Collective."""
+        on_rank0(self.comm, self._write)
+        return {}
+
+    def _write(self) -> None:
+        """contact_patch.npz (rank 0): see docs/outputs.md."""
+        n = self.x.size
+        forces = np.array(self.forces, dtype=float).reshape(-1, n)
+        f_peak, t_peak, k_peak, peak_forces = self.peak
+        np.savez_compressed(
+            self.out / "contact_patch.npz", x=self.x, y=self.y, z=self.z, weights=self.weights,
+            copies=np.array(self.copies), symmetry=np.array(self.symmetry),
+            radius=np.array(self.sim.scene.ball.radius), every=np.array(self.every),
+            steps=np.array(self.steps, dtype=np.int64), times=np.array(self.times, dtype=float), forces=forces,
+            contact_force=self.copies * forces.sum(axis=1), peak_time=np.array(t_peak), peak_step=np.array(k_peak),
+            peak_contact_force=np.array(f_peak), peak_forces=peak_forces)
+
+    def destroy(self) -> None:
+        """Nothing to free (kept for the runner's uniform clean-up)."""

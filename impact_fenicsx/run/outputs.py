@@ -24,8 +24,9 @@ from ..parallel import on_rank0
 # What a run writes into its folder, so that --force can remove an earlier run's files without touching
 # anything else a user keeps there.
 RUN_FILES = ("summary.json", "history.csv", "history.partial.csv", "error.txt", "interrupted.txt", "scene.toml",
-             "fields*.xdmf", "fields*.h5", "floor*.xdmf", "floor*.h5", "stress*", "plastic_snapshots.npz", "report.md",
-             "report.html", "fig_*.png", "checkpoint", "checkpoint.tmp", "checkpoint.old", ".*.tmp*")
+             "fields*.xdmf", "fields*.h5", "floor*.xdmf", "floor*.h5", "stress*", "plastic_snapshots.npz",
+             "contact_patch.npz", "report.md", "report.html", "fig_*.png", "checkpoint", "checkpoint.tmp",
+             "checkpoint.old", ".*.tmp*")
 
 
 def outside_host_dirs(path: Path) -> str | None:

@@ -180,7 +180,7 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
 
     With `resume`, continue from out/checkpoint.
     """
-    from .monitors import PlasticityMonitor, Progress, StressMonitor
+    from .monitors import ContactPatchMonitor, PlasticityMonitor, Progress, StressMonitor
     from .simulation import HISTORY_COLUMNS, ImpactSimulation
 
     t_start = time.perf_counter()
@@ -217,6 +217,8 @@ def run_scene(scene, out: Path, comm: MPI.Comm = MPI.COMM_WORLD, force: bool = F
             monitors["stress"] = StressMonitor(sim, out)
         if sim.ball.plastic is not None:
             monitors["plasticity"] = PlasticityMonitor(sim, out)
+        if sim.kinematics == "3d":  # the pressure map of the report (the axisymmetric one is the stress monitor's)
+            monitors["contact_patch"] = ContactPatchMonitor(sim, out)
         if resume:
             for name, monitor in monitors.items():
                 monitor.restore(extra.get(name))  # rank 0's taken, broadcast inside
@@ -320,6 +322,7 @@ FILE_NOTES = (
     ("stress_recovery_comparison.csv", "the stress recoveries compared"),
     ("stress_snapshots.npz", "stress fields at fixed times (for the report)"),
     ("plastic_snapshots.npz", "the plastic zone at fixed times (for the report)"),
+    ("contact_patch.npz", "the 3D contact forces over the contact (the report's pressure map)"),
     ("report.md", "the report"),
     ("report.html", "the report, with its figures"),
     ("fig_*.png", "a figure of the report"),

@@ -19,6 +19,7 @@ PNGS = [name for name, _ in report.FIGURES.values()]
 BASE = ["energy", "energy_partition", "force", "hysteresis"]
 PLASTIC = ["plastic_zone", "residual"]
 STRESS = ["wave", "pressure", "pressure_rt", "max_shear", "contours", "perzyna"]
+THREE_D = ["patch", "stress_3d"]  # a 3D run: the contact patch and the 3D stress view, no axisymmetric stress
 ELASTIC_PNGS = [report.FIGURES[k][0] for k in BASE + STRESS]  # the coarse elastic run with stresses
 J2_PNGS = [report.FIGURES[k][0] for k in BASE + PLASTIC]
 BLOCK_PNGS = [report.FIGURES[k][0] for k in BASE]
@@ -45,7 +46,7 @@ def coarse_run(tmp_path_factory):
 @pytest.mark.subprocess
 def test_run_writes_the_report(coarse_run):
     md = (coarse_run / "report.md").read_text()
-    assert set(BASE + PLASTIC + STRESS) == set(report.FIGURES)  # a new figure needs a place in these tests
+    assert set(BASE + PLASTIC + STRESS + THREE_D) == set(report.FIGURES)  # a new figure needs a place in these tests
     for name in ELASTIC_PNGS:
         assert (coarse_run / name).exists(), name
         assert _non_blank(coarse_run / name), name
@@ -431,3 +432,99 @@ def test_report_subcommand_rebuilds_j2_and_floor_reports(which, request, tmp_pat
     for name in pngs:
         assert _non_blank(folder / name), name
         assert f"]({name})" in md, name
+
+
+# ------------------------------------------------------------------------------------------------ 3D (issue 17)
+@pytest.fixture(scope="module")
+def run_3d(tmp_path_factory):
+    """The coarse drop on the quarter 3D model (6243 dofs, 219 steps, about 4 s) with fields.xdmf and the
+    report, run as `run.py`."""
+    out = tmp_path_factory.mktemp("report_3d") / "c3d"
+    proc = run_python(["run.py", "scenes/coarse.toml", "--out", str(out), "--set", 'geometry.kinematics="3d"',
+                       "--set", "output.xdmf=true", "--set", "output.report=true", "--force", "-q"], timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+@pytest.mark.subprocess
+def test_3d_report_has_the_patch_and_the_stress_view(run_3d):
+    md = (run_3d / "report.md").read_text()
+    for name in [report.FIGURES[k][0] for k in BASE + THREE_D]:
+        assert _non_blank(run_3d / name), name
+        assert f"]({name})" in md, name
+    for key in STRESS + PLASTIC:  # no axisymmetric stress data in 3D: left out, not failed
+        assert not (run_3d / report.FIGURES[key][0]).exists(), key
+    assert "Figure" not in md.split("## Notes", 1)[1].split("## Figures", 1)[0]  # no "Figure ... not made"
+    assert "kinematics 3d" in md
+    summary = json.loads((run_3d / "summary.json").read_text())
+    table = _numbers_table(md)
+    assert table["kinematics"][0] == "3d" and table["symmetry"][0] == "quarter"
+    assert int(table["dofs"][0]) == summary["dofs"] == summary["ndofs"]
+    v = [float(c) for c in table["velocity_final"][0].split("]")[0].strip("[").split(",")]
+    np.testing.assert_allclose(v, summary["velocity_final"], rtol=5e-4, atol=5e-4 * abs(summary["impact_speed"]))
+    w = [float(c) for c in table["angular_velocity_final"][0].split("]")[0].strip("[").split(",")]
+    np.testing.assert_allclose(w, summary["angular_velocity_final"], rtol=5e-4, atol=1e-12)
+    # the peak nodal pressure printed is the patch's, F_i / w_i at the peak force (4 digits)
+    patch = np.load(run_3d / "contact_patch.npz")
+    p_max = float((patch["peak_forces"] / patch["weights"]).max())
+    assert _value(table["max contact pressure (nodal F/w at the peak force)"][0]) == pytest.approx(p_max, rel=5e-4)
+    assert (run_3d / "report.html").read_text().count("<img") == len(BASE + THREE_D)
+
+
+@pytest.mark.subprocess
+def test_3d_stress_view_is_the_peak_frame(run_3d):
+    """The 3D view's frame is fields.xdmf's nearest the peak force (frames every 2 steps here), and its von
+    Mises maximum is Hertz's at that force: 0.62 p0 below the surface for nu = 0.3 (Johnson sec. 3.4, fig.
+    4.6; hertz_volume_integrals on the Hertz field), with p0 = 3F/(2 pi a^2) of the run's peak. Measured
+    on this run: +1.4 % (5.172 against 5.101 GPa; the P1 cells at 160 um are constant-stress pieces of a
+    maximum 0.48 a = 1.7 cells deep, and the largest lands on its flat top). The bound, 10 %, leaves room
+    for another mesh; a wrong material (Lame constants swapped: the stress of the same strain changes by tens
+    of per cent) or the strain of a wrong frame (the rest state: 0) fails it."""
+    from impact_fenicsx.analysis.report.view3d import stress_3d_view, xdmf_frames
+
+    run = report.RunData(run_3d)
+    view = stress_3d_view(run)
+    summary = run.summary
+    _, _, frames = xdmf_frames(run_3d / "fields.xdmf")
+    dt = summary["dt"]
+    assert abs(float(view["time"]) - summary["max_contact_force_time"]) <= 1.5 * dt
+    assert abs(float(view["time"]) - summary["max_contact_force_time"]) == min(
+        abs(t - summary["max_contact_force_time"]) for t, _ in frames)
+    f, a = summary["max_contact_force"], summary["max_contact_radius"]
+    p0 = float(report.hertz_p0(f, a))
+    _, vm_hertz, _, _ = report.hertz_volume_integrals(a, p0, run.nu, run.yield_strength)
+    assert float(view["max_von_mises"]) == pytest.approx(vm_hertz, rel=0.10)
+
+
+def test_tet_von_mises_of_a_uniform_strain():
+    """A linear displacement u = (E + W) X (E symmetric, W a rotation rate: no stress) on four tetrahedra of
+    a unit cube gives the same stress in every one: von Mises from the principal stresses (numpy's
+    eigenvalues) of sigma = lambda tr(E) I + 2 mu E, to round-off."""
+    from impact_fenicsx.analysis.report.view3d import tet_von_mises
+
+    rng = np.random.default_rng(7)
+    E = rng.normal(size=(3, 3)) * 1e-3
+    E = 0.5 * (E + E.T)
+    W = rng.normal(size=(3, 3)) * 1e-3
+    W = 0.5 * (W - W.T)
+    pts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1], [1, 1, 0]], dtype=float) * 1e-3
+    cells = np.array([[0, 1, 2, 3], [1, 2, 3, 4], [1, 2, 4, 5], [0, 2, 1, 3]])
+    u = pts @ (E + W).T
+    lam, mu = 121e9, 80.8e9
+    s = np.linalg.eigvalsh(lam * np.trace(E) * np.eye(3) + 2 * mu * E)
+    expected = math.sqrt(0.5 * ((s[0] - s[1]) ** 2 + (s[1] - s[2]) ** 2 + (s[2] - s[0]) ** 2))
+    np.testing.assert_allclose(tet_von_mises(pts, cells, u, lam, mu), expected, rtol=1e-9)
+
+
+def test_the_patch_mirrors_to_the_whole_plane():
+    """A quarter model's candidates mirror into the four quadrants; those on a symmetry plane (x = 0 or y = 0,
+    which a reflection maps to themselves) are kept once."""
+    from impact_fenicsx.analysis.report.view3d import mirrored
+
+    patch = {"x": np.array([0.0, 1e-4, 0.0, 2e-4]), "y": np.array([0.0, 0.0, 1e-4, 3e-4]),
+             "symmetry": np.array("quarter")}
+    x, y, v = mirrored(patch, np.array([1.0, 2.0, 3.0, 4.0]))
+    got = sorted(zip(np.round(x * 1e4, 12), np.round(y * 1e4, 12), v, strict=True))
+    expected = sorted([(0.0, 0.0, 1.0), (1.0, 0.0, 2.0), (-1.0, 0.0, 2.0), (0.0, 1.0, 3.0), (0.0, -1.0, 3.0),
+                       (2.0, 3.0, 4.0), (2.0, -3.0, 4.0), (-2.0, 3.0, 4.0), (-2.0, -3.0, 4.0)])
+    assert got == expected

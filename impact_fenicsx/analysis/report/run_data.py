@@ -37,6 +37,8 @@ FIGURES = {
     "energy_partition": ("fig_energy_partition.png", "Energy partition over time, fractions of the initial energy"),
     "plastic_zone": ("fig_plastic_zone.png", "Equivalent plastic strain near the contact at the snapshot times"),
     "residual": ("fig_residual_stress.png", "Residual stress after separation"),
+    "patch": ("fig_contact_patch.png", "3D contact pressure on the floor plane beside Hertz"),
+    "stress_3d": ("fig_stress_3d.png", "3D von Mises stress near the south pole at the peak force"),
 }
 #: Plastic strain at the outline of the plastic zone drawn in the figures (or half the maximum, if smaller).
 PLASTIC_OUTLINE = 1e-4
@@ -103,6 +105,10 @@ class RunData:
         sn = self.folder / "stress_snapshots.npz"
         self.stress = read_csv(sh) if sh.exists() else None
         self.snapshots = dict(np.load(sn, allow_pickle=False)) if sn.exists() else None
+        # a 3D run (issue 17): the model, and the contact patch of run/monitors.py's ContactPatchMonitor
+        self.kinematics = str(self.summary.get("kinematics") or "axisymmetric")
+        cp = self.folder / "contact_patch.npz"
+        self.patch = dict(np.load(cp, allow_pickle=False)) if cp.exists() and self.is_3d else None
         rc = self.folder / "stress_recovery_comparison.csv"
         self.recoveries = []  # (time, method, max shear, r, z, max von Mises, yield volume, Perzyna rate)
         if rc.exists():
@@ -111,6 +117,11 @@ class RunData:
             with open(rc, encoding="utf-8") as fh:
                 rows = list(csv.reader(fh))[1:]
             self.recoveries = [(float(r[0]), r[1], *map(float, r[2:])) for r in rows]
+
+    @property
+    def is_3d(self) -> bool:
+        """True for a run of the 3D model (summary.json's kinematics)."""
+        return self.kinematics == "3d"
 
     @property
     def is_plastic(self) -> bool:

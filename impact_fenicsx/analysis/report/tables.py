@@ -40,7 +40,8 @@ def comparison_rows(run: RunData) -> list[tuple[str, str, str, str]]:
          _fmt(0.5 * run.impact.mass * run.impact.speed**2 if run.impact else None, "J"), "0.068 J"),
     ]
     rows += floor_rows(run)
-    if run.stress is None:
+    rows += model_rows(run)
+    if run.stress is None or run.is_3d:
         return rows
     ys = run.yield_strength
     p0 = hz.get("max_pressure")
@@ -83,6 +84,38 @@ def comparison_rows(run: RunData) -> list[tuple[str, str, str, str]]:
         ("wave front speed", _fmt(s.get("wave_speed_measured"), "m/s"),
          f"c_L = {run.wave_speed:.0f} m/s", "5625 m/s"),
     ]
+    return rows
+
+
+def _vector(v, unit: str) -> str:
+    """[x, y, z] with 4 significant digits and the unit; n/a if missing."""
+    if not v:
+        return "n/a"
+    return "[" + ", ".join(f"{float(c):.4g}" for c in v) + f"] {unit}"
+
+
+def model_rows(run: RunData) -> list[tuple[str, str, str, str]]:
+    """(quantity, simulation, Hertz, thesis) rows of a 3D run (issue 17): the model, its dofs, the rigid
+    motion after the impact (an elastic normal impact: straight back up at e v0, no spin) and the peak nodal
+    pressure of the contact patch against Hertz's p0. [] for the axisymmetric model."""
+    if not run.is_3d:
+        return []
+    s = run.summary
+    hz = s.get("hertz") or {}
+    rows = [
+        ("kinematics", "3d", "", "axisymmetric"),
+        ("symmetry", str(s.get("symmetry") or "none"), "", ""),
+        ("dofs", str(s.get("dofs")), "", ""),
+        ("velocity_final", _vector(s.get("velocity_final"), "m/s"),
+         f"[0, 0, {run.speed:.4g}] m/s" if run.speed > 0 else "", ""),
+        ("angular_velocity_final", _vector(s.get("angular_velocity_final"), "rad/s"), "[0, 0, 0] rad/s", ""),
+    ]
+    if run.patch is not None:
+        from .view3d import patch_pressure
+
+        p, _, _ = patch_pressure(run.patch, run.patch["peak_forces"])
+        rows.append(("max contact pressure (nodal F/w at the peak force)", _fmt(float(p.max()), "GPa", 1e-9),
+                     _fmt(hz.get("max_pressure"), "GPa", 1e-9), ""))
     return rows
 
 

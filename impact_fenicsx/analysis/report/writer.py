@@ -31,6 +31,7 @@ from .tables import (
     plasticity_rows,
     recovery_rows,
 )
+from .view3d import fig_contact_patch, fig_stress_3d
 from .wave_view import fig_wave
 
 log = logging.getLogger(__name__)
@@ -48,7 +49,12 @@ def build(folder: Path) -> Path:
         jobs += [("plastic_zone", fig_plastic_zone), ("residual", fig_residual_stress)]
     elif run.is_plastic:
         notes.append("No plastic_snapshots.npz (only a j2 ball writes it): plastic-zone figures left out.")
-    if run.stress is not None and run.snapshots is not None:
+    if run.is_3d:  # the axisymmetric stress figures have no 3D data: the patch and the 3D view instead
+        jobs += [("patch", fig_contact_patch), ("stress_3d", fig_stress_3d)]
+        notes.append("3D run: the contact pressure map (contact_patch.npz) and the von Mises stress of the "
+                     "fields.xdmf frame nearest the peak force (constant in each P1 tetrahedron) replace the "
+                     "axisymmetric stress figures.")
+    elif run.stress is not None and run.snapshots is not None:
         jobs += [("wave", fig_wave), ("pressure", fig_pressure), ("pressure_rt", fig_pressure_rt),
                  ("max_shear", fig_max_shear), ("contours", fig_contours), ("perzyna", fig_perzyna)]
     else:
@@ -60,6 +66,8 @@ def build(folder: Path) -> Path:
             made[key] = name
             if key == "wave":
                 notes.append(f"Stress wave figure drawn with {tool}.")
+            if key == "stress_3d":
+                notes.append(f"3D stress view drawn with {tool}.")
         except Exception as exc:  # noqa: BLE001 -- one failed figure must not lose the others
             log.warning("report: figure %s failed: %s: %s", name, type(exc).__name__, exc)
             notes.append(f"Figure {name} not made: {type(exc).__name__}: {exc}")
@@ -102,6 +110,10 @@ def _header(run: RunData) -> tuple[str, list[str]]:
         f"({s.get('dt_over_cfl', 0):.3g} h/c_L); {s.get('nsteps')} steps on {s.get('ranks')} rank(s), wall "
         f"{s.get('wall_time', 0):.1f} s.",
     ]
+    if run.is_3d:
+        sym = s.get("symmetry")
+        lines.append(f"Model: kinematics 3d, {sym or 'whole'} ball ({s.get('kinematics_reason', '')}), "
+                     f"{s.get('dofs')} dofs, {s.get('ncandidates')} contact candidates; solver {s.get('ksp')}.")
     ball = sc.get("ball", {})
     if run.model == "j2":
         lines.append(f"Ball: j2 (von Mises, small strains), Y = {run.yield_strength / 1e9:g} GPa, hardening "
