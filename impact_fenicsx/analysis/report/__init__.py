@@ -20,8 +20,11 @@ for a deformable floor (issue 13) shows the floor's kinetic and elastic energy a
 
 The package, one module per concern: `run_data` (the run folder loaded, the thesis's numbers, the figure names),
 `theory` (Hertz's field and the quasi-static first yield and Perzyna integral over a contact), `figures` (the
-matplotlib figures), `wave_view` (the stress wave, pyvista in a subprocess), `tables` (the rows of the tables)
-and `writer` (report.md and report.html). Their public names are importable from here.
+matplotlib figures), `wave_view` (the stress wave, pyvista in a subprocess), `view3d` (a 3D run's contact
+pressure map from contact_patch.npz and its von Mises stress from fields.xdmf, pyvista in a subprocess),
+`tables` (the rows of the tables) and `writer` (report.md and report.html). Their public names are importable
+from here. A 3D run (summary.json's `kinematics` = "3d", issue 17) gets the energy and force figures, the two
+3D figures and its model's numbers; the axisymmetric stress figures are left out.
 """
 
 from __future__ import annotations
@@ -62,12 +65,18 @@ from .wave_view import (  # noqa: F401
     fig_wave_matplotlib,
     render_wave_pyvista,
 )
+from .view3d import (  # noqa: F401
+    fig_contact_patch,
+    fig_stress_3d,
+    tet_von_mises,
+)
 from .tables import (  # noqa: F401
     PERZYNA_HEADER,
     PLASTIC_HEADER,
     RECOVERY_HEADER,
     comparison_rows,
     floor_rows,
+    model_rows,
     permanent_approach,
     perzyna_rows,
     plastic_work,
@@ -98,6 +107,7 @@ __all__ = [
     "energy_partition",
     "fig_contours",
     "fig_energy",
+    "fig_contact_patch",
     "fig_energy_partition",
     "fig_force",
     "fig_hysteresis",
@@ -107,6 +117,7 @@ __all__ = [
     "fig_pressure",
     "fig_pressure_rt",
     "fig_residual_stress",
+    "fig_stress_3d",
     "fig_wave",
     "fig_wave_matplotlib",
     "floor_rows",
@@ -114,10 +125,12 @@ __all__ = [
     "hertz_p0",
     "hertz_perzyna_integral",
     "hertz_volume_integrals",
+    "model_rows",
     "permanent_approach",
     "perzyna_rows",
     "plastic_work",
     "plasticity_rows",
     "recovery_rows",
     "render_wave_pyvista",
+    "tet_von_mises",
 ]
