@@ -131,6 +131,57 @@ class J2Field:
         tan = j2.consistent_tangent(self.trial, self.law, self._tangent_buffer)
         self.tangent_q.x.array.reshape(-1, 16)[self._rows44] = tan.reshape(-1, 16)
 
+    # -- the tangent over the yielding cells -----------------------------------------------------------------
+    def _cell_operator(self) -> None:
+        """B (cells, points, 4, dofs): the Mandel strain of each element basis function at the points (one
+        compiled fem.Expression of the strain of a trial function), and each owned cell's local dofs
+        (unrolled, node by node as the element's: 2 node + component), so that e_q = B_q u_cell."""
+        pts = self.points
+        du = ufl.TrialFunction(self.V)
+        expr = fem.Expression(Axisymmetric(self.V.mesh).strain_vector(du), pts.ref_points)
+        bs = self.V.dofmap.index_map_bs
+        nodes = self.V.dofmap.list[pts.cells]
+        ndofs = nodes.shape[1] * bs
+        self._B = expr.eval(self.V.mesh, pts.cells).reshape(pts.cells.size, pts.per_cell, 4, ndofs)
+        self._cell_dofs = (bs * nodes[:, :, None] + np.arange(bs)).reshape(pts.cells.size, ndofs).astype(
+            PETSc.IntType)
+
+    def tangent_correction(self, scale: float) -> tuple[npt.NDArray, npt.NDArray[np.float64]]:
+        """The element matrices of scale (K_t - K) over the cells with a yielding point at the last update:
+        scale sum_q V_q B_q^T (C_alg,q - C) B_q with C_alg - C = -2 mu [beta_t P_dev + (beta_n - beta_t) n n]
+        (j2 module docstring; zero at the elastic points), V_q the point volumes w_q |det J| 2 pi r_q. K_t is
+        the elastic stiffness (a constant matrix) plus these, added with the cells' local dofs (M, dofs):
+        a sum over the yielding cells alone instead of an assembly over the mesh. Local."""
+        if not hasattr(self, "_B"):
+            self._cell_operator()
+        res, pts = self.trial, self.points
+        cells = np.flatnonzero(res.plastic.reshape(-1, pts.per_cell).any(axis=1))
+        ndofs = self._cell_dofs.shape[1]
+        if cells.size == 0:
+            return self._cell_dofs[:0], np.zeros((0, ndofs, ndofs))
+        q = (cells[:, None] * pts.per_cell + np.arange(pts.per_cell)).reshape(-1)
+        # -(C_alg - C) = a P_dev + b n n with a = 2 mu beta_t >= 0 and b = 2 mu (beta_n - beta_t) >= 0
+        # (beta_t = 2 mu dgamma / |s_tr| = 2 mu (|s_tr| - R) / (D |s_tr|) < 2 mu / D = beta_n): with P_dev
+        # symmetric and idempotent, V_q B^T (a P_dev + b n n) B = W_q^T W_q for the 5 rows W_q = (sqrt(V a) P_dev B,
+        # sqrt(V b) n^T B), and a cell's sum over its points is one product of its stacked rows
+        w = (scale * 2.0 * self.law.lame_mu) * pts.volumes[q]
+        sa = np.sqrt(w * res.beta_t[q])
+        sb = np.sqrt(np.maximum(w * (res.beta_n[q] - res.beta_t[q]), 0.0))
+        B = self._B[cells].reshape(-1, 4, ndofs)
+        W = np.empty((q.size, 5, ndofs))
+        np.matmul(j2.P_DEV, B, out=W[:, :4])
+        W[:, :4] *= sa[:, None, None]
+        np.matmul((res.normal[q] * sb[:, None])[:, None, :], B, out=W[:, 4:])
+        W = W.reshape(cells.size, 5 * pts.per_cell, ndofs)
+        K = np.matmul(W.transpose(0, 2, 1), W)
+        np.negative(K, out=K)
+        return self._cell_dofs[cells], K
+
+    def set_elastic_tangent(self) -> None:
+        """C at every point into the tangent's quadrature function (the Jacobian form is then the elastic
+        one; `tangent_correction` gives the difference at a yielding state). Local."""
+        self.tangent_q.x.array.reshape(-1, 16)[self._rows44] = j2.elastic_tangent(self.law).reshape(16)
+
     def incremental_potential(self) -> float:
         """W = int omega dV (J) of the last update, this rank's points: the step's incremental potential of the
         material, whose gradient is f_int (j2.update). Local: sum over the ranks."""

@@ -74,8 +74,12 @@ class BodyNewton:
         if self.field is not None:
             self.jac_form = self.field.jacobian_form(self._c_tan, mat.density if s.m is None else None,
                                                      self._c_mass, viscosity, self._c_visc)
-            self.J = fem_petsc.create_matrix(self.jac_form)
-            self.J.setOption(PETSc.Mat.Option.KEEP_NONZERO_PATTERN, True)
+            im = body.V.dofmap.index_map
+            bs = body.V.dofmap.index_map_bs
+            self._bc_mask = np.zeros((im.size_local + im.num_ghosts) * bs, dtype=bool)
+            for bc in body.bcs:
+                self._bc_mask[bc.dof_indices()[0]] = True
+        self.J_base = None  # the Jacobian at the elastic tangent (built at the first `jacobian`)
         self._f_int = s.u.duplicate() if self.field is None else None  # the field owns its f_int
         self.f_int_old = s.u.duplicate()  # f_int^k
         self.f_int_old.set(0.0)
@@ -116,14 +120,37 @@ class BodyNewton:
         fem_petsc.set_bc(F, self.body.bcs, x0=x, alpha=-1.0)
 
     def jacobian(self) -> PETSc.Mat:
-        """M + h/2 D + h^2/4 K_t at the last evaluated point (the tangent of a plastic body; S otherwise).
-        Collective."""
+        """M + h/2 D + h^2/4 K_t at the last evaluated point (the tangent of a plastic body; S otherwise): the
+        elastic Jacobian (assembled once) plus h^2/4 (K_t - K) over the cells with a yielding point
+        (J2Field.tangent_correction), the Dirichlet rows and columns left out; equal to the full assembly
+        `_assemble_full()` to round-off (tests/solve/test_newton.py). Collective."""
         if self.field is None:
             return self.S_aij
         t0 = time.perf_counter()
-        self.field.set_tangent()
+        if self.J_base is None:
+            self.J_base = self._assemble_full(elastic=True)
+            self.J = self.J_base.duplicate(copy=True)
+            self.J.setOption(PETSc.Mat.Option.KEEP_NONZERO_PATTERN, True)
         J = self.J
-        J.zeroEntries()
+        self.J_base.copy(J, PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        dofs, mats = self.field.tangent_correction(self.c_tan)
+        if dofs.shape[0]:
+            dofs = np.where(self._bc_mask[dofs], -1, dofs).astype(PETSc.IntType)  # rows/columns left out
+            J.setValuesLocalRCV(dofs, dofs, mats.reshape(dofs.shape[0], -1), addv=PETSc.InsertMode.ADD_VALUES)
+        J.assemble()
+        self.timers.add("newton_assembly", time.perf_counter() - t0)
+        return J
+
+    def _assemble_full(self, elastic: bool = False) -> PETSc.Mat:
+        """The Jacobian assembled over the whole mesh from the tangent form: at the elastic tangent (the
+        constant matrix `jacobian` adds the yielding cells' corrections to), or at the last update's
+        consistent tangent (the reference `jacobian` equals to round-off). A new matrix. Collective."""
+        if elastic:
+            self.field.set_elastic_tangent()
+        else:
+            self.field.set_tangent()
+        J = fem_petsc.create_matrix(self.jac_form)
+        J.setOption(PETSc.Mat.Option.KEEP_NONZERO_PATTERN, True)
         fem_petsc.assemble_matrix(J, self.jac_form, bcs=self.body.bcs, diagonal=1.0)
         J.assemble()
         s = self.scheme
@@ -131,7 +158,6 @@ class BodyNewton:
             J.setDiagonal(s.m, addv=PETSc.InsertMode.ADD_VALUES)
         if self.body.dashpots is not None:
             J.axpy(s.h / 2.0, self.body.dashpots, PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
-        self.timers.add("newton_assembly", time.perf_counter() - t0)
         return J
 
     def merit_terms(self) -> np.ndarray:
@@ -175,7 +201,7 @@ class BodyNewton:
             self.body.K.mult(self.scheme.u, self.f_int_old)
 
     def destroy(self) -> None:
-        for obj in (self.J, self.S_aij, self.f_int_old, self.x, self._work, self._work2):
+        for obj in (self.J, self.J_base, self.S_aij, self.f_int_old, self.x, self._work, self._work2):
             if obj is not None:
                 obj.destroy()
         if self.field is None:

@@ -292,6 +292,69 @@ def test_the_jacobian_of_a_yielding_ball_is_the_derivative_of_its_residual(schem
             vec.destroy()
 
 
+def _jacobian_against_full_assembly(part) -> tuple[float, float, int]:
+    """(|J - J_full|_F, |J_full - J_elastic|_F) / |J_full|_F at the part's last evaluation, J = part.jacobian()
+    and J_full = the consistent tangent assembled over the mesh; the scale leaves out the unit Dirichlet rows
+    (those alone are |J|_F ~ 7 in these units). Also the yielding cells' dofs that are ghosts here."""
+    J = part.jacobian()
+    ref = part._assemble_full(elastic=False)
+    plastic, diff, scaled = ref.copy(), ref.copy(), ref.copy()
+    plastic.axpy(-1.0, part.J_base, PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+    diff.axpy(-1.0, J, PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+    lo, _ = part.x.getOwnershipRange()
+    scaled.zeroRowsColumns((_owned_bc_dofs(part.body) + lo).astype(PETSc.IntType), diag=0.0)
+    norm = scaled.norm(PETSc.NormType.FROBENIUS)
+    d, p = diff.norm(PETSc.NormType.FROBENIUS) / norm, plastic.norm(PETSc.NormType.FROBENIUS) / norm
+    for mat in (ref, plastic, diff, scaled):
+        mat.destroy()
+    dofs, _ = part.field.tangent_correction(1.0)
+    return d, p, int(np.count_nonzero(dofs >= part.x.getLocalSize()))
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("case", [
+    [*J2, "contact.scheme=thesis"],
+    [*J2, "contact.scheme=redistributed"],
+    ["contact.scheme=redistributed", "floor.model=j2", "floor.youngs_modulus=70e9", "floor.poisson_ratio=0.33",
+     "floor.density=2700", "floor.yield_strength=300e6"],
+], ids=["thesis", "redistributed", "j2-floor"])
+def test_the_jacobian_on_the_yielding_cells_is_the_full_consistent_tangent(case):
+    """BodyNewton.jacobian (the elastic Jacobian plus c (K_t - K) of the yielding cells, added over their local
+    dofs with the Dirichlet rows and columns left out) equals the consistent tangent assembled over the whole
+    mesh (_assemble_full) to round-off: the consistent mass in the form (thesis), the lumped one on the
+    diagonal (redistributed), a yielding aluminium floor with its fixed base (two bodies). Two states: the
+    predictor of a loading step (14-28 yielding cells under the contact), and a random field of 1e-4 m that
+    yields nearly everywhere, so that on 2 ranks yielding cells touch the ghost dofs of the partition
+    boundary (the contact zone is on one rank). Frobenius norms relative to |J| without the Dirichlet rows:
+    the difference to 1e-12 of it and 1e-10 of the plastic part |J_full - J_elastic|, which is > 1e-4 (the
+    check sees the correction). Measured on 1 and 2 ranks: differences 4e-19 to 1e-18 at the predictor
+    (plastic parts 4e-4 to 1.3e-3), 1.5e-16 to 2.6e-16 at the random field (plastic parts 0.12 to 0.48, 4110 to
+    4196 points yielding, 140 to 224 ghost dofs in yielding cells on 2 ranks)."""
+    with simulation(*case) as sim:
+        _advance(sim, 30)
+        checked = 0
+        for part in sim.solver.parts:
+            if part.field is None:
+                continue
+            part.predictor()
+            part.evaluate()
+            assert COMM.allreduce(int(part.field.trial.plastic.sum())) > 20
+            d, p, _ = _jacobian_against_full_assembly(part)
+            assert d <= 1e-12 and d <= 1e-10 * p and p > 1e-4
+            d = _random_direction(part, 7)
+            part.x.axpy(1e-4, d)
+            d.destroy()
+            part.evaluate()
+            yielding = COMM.allreduce(int(part.field.trial.plastic.sum()))
+            assert yielding > COMM.allreduce(part.field.points.n) // 2
+            d, p, ghosts = _jacobian_against_full_assembly(part)
+            ghosts = COMM.allreduce(ghosts)
+            assert d <= 1e-12 and d <= 1e-10 * p and p > 1e-4
+            assert ghosts > 0 or COMM.size == 1
+            checked += 1
+        assert checked == len([b for b in sim.bodies if b.plastic is not None]) > 0
+
+
 @pytest.mark.parallel
 @pytest.mark.parametrize("model", [[], J2], ids=["elastic", "j2"])
 def test_the_line_search_potential_has_the_residual_as_gradient(model):
