@@ -20,6 +20,7 @@ BASE = ["energy", "energy_partition", "force", "hysteresis"]
 PLASTIC = ["plastic_zone", "residual"]
 STRESS = ["wave", "pressure", "pressure_rt", "max_shear", "contours", "perzyna"]
 THREE_D = ["patch", "stress_3d"]  # a 3D run: the contact patch and the 3D stress view, no axisymmetric stress
+FRICTION = ["friction", "stick_slip"]  # a run with friction; the map only where contact_patch.npz has stick flags
 ELASTIC_PNGS = [report.FIGURES[k][0] for k in BASE + STRESS]  # the coarse elastic run with stresses
 J2_PNGS = [report.FIGURES[k][0] for k in BASE + PLASTIC]
 BLOCK_PNGS = [report.FIGURES[k][0] for k in BASE]
@@ -46,7 +47,8 @@ def coarse_run(tmp_path_factory):
 @pytest.mark.subprocess
 def test_run_writes_the_report(coarse_run):
     md = (coarse_run / "report.md").read_text()
-    assert set(BASE + PLASTIC + STRESS + THREE_D) == set(report.FIGURES)  # a new figure needs a place in these tests
+    # a new figure needs a place in these tests
+    assert set(BASE + PLASTIC + STRESS + THREE_D + FRICTION) == set(report.FIGURES)
     for name in ELASTIC_PNGS:
         assert (coarse_run / name).exists(), name
         assert _non_blank(coarse_run / name), name
@@ -59,6 +61,9 @@ def test_run_writes_the_report(coarse_run):
     # (every step is a history row on the coarse drop); the report prints 4 significant digits
     assert _value(table["contact time"][0]) == pytest.approx(summary["contact_time"], rel=5e-4)
     assert _value(table["peak contact force"][0]) == pytest.approx(max(history["contact_force"]), rel=5e-3)
+    assert "tangential_force" not in history and "## Friction" not in md  # frictionless: no friction figure
+    for key in FRICTION:
+        assert not (coarse_run / report.FIGURES[key][0]).exists(), key
     assert _value(table["max von Mises stress"][0]) == pytest.approx(summary["max_von_mises_stress"], rel=5e-4)
     # the Hertz column is Johnson's quasi-static impact (11.4), computed here from the scene's numbers: the
     # energy integral m v'^2 / 2 = m v^2 / 2 - 8/15 E* R^(1/2) delta^(5/2) gives the maximum indentation
@@ -81,7 +86,7 @@ def test_run_writes_the_report(coarse_run):
 
 
 _UNITS = {"us": 1e-6, "kN": 1e3, "N": 1.0, "mm": 1e-3, "um": 1e-6, "GPa": 1e9, "J": 1.0, "m/s": 1.0,
-          "mm^3": 1e-9}
+          "mm^3": 1e-9, "deg": 1.0, "rad/s": 1.0}
 
 
 def _value(cell: str) -> float:
@@ -452,7 +457,7 @@ def test_3d_report_has_the_patch_and_the_stress_view(run_3d):
     for name in [report.FIGURES[k][0] for k in BASE + THREE_D]:
         assert _non_blank(run_3d / name), name
         assert f"]({name})" in md, name
-    for key in STRESS + PLASTIC:  # no axisymmetric stress data in 3D: left out, not failed
+    for key in STRESS + PLASTIC + FRICTION:  # no axisymmetric stress data in 3D, no friction: left out, not failed
         assert not (run_3d / report.FIGURES[key][0]).exists(), key
     assert "Figure" not in md.split("## Notes", 1)[1].split("## Figures", 1)[0]  # no "Figure ... not made"
     assert "kinematics 3d" in md
@@ -528,3 +533,171 @@ def test_the_patch_mirrors_to_the_whole_plane():
     expected = sorted([(0.0, 0.0, 1.0), (1.0, 0.0, 2.0), (-1.0, 0.0, 2.0), (0.0, 1.0, 3.0), (0.0, -1.0, 3.0),
                        (2.0, 3.0, 4.0), (2.0, -3.0, 4.0), (-2.0, 3.0, 4.0), (-2.0, -3.0, 4.0)])
     assert got == expected
+
+
+# ------------------------------------------------------------------------------------ friction (issue 18)
+@pytest.fixture(scope="module")
+def friction_run(tmp_path_factory):
+    """The coarse ball at 60 degrees with mu = 0.1 on the 3D half model (300 um, 6294 dofs, 216 steps, about
+    13 s) with the report, run as `run.py`: psi1 = 14.3, far beyond Maw's 4 chi = 5.77, gross sliding all through."""
+    out = tmp_path_factory.mktemp("report_friction") / "f60"
+    proc = run_python(["run.py", "scenes/coarse.toml", "--out", str(out), "--set", "ball.angle=60", "--set",
+                       "contact.friction=0.1", "--set", "mesh.size_contact=300e-6", "--set", "mesh.size_far=1.5e-3",
+                       "--set", "output.report=true", "--force", "-q"], timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def _panel(data, ylabel):
+    return next(p for p in data if p["ylabel"] == ylabel)
+
+
+@pytest.mark.subprocess
+def test_friction_figure_draws_the_history(friction_run, tmp_path):
+    """fig_friction's lines are history.csv's columns (read with the csv module): |T| and mu F with mu of
+    scene.toml's contact.friction, the stick fraction and the energies. In gross sliding every contact node
+    slips, so |T| = mu F where loaded (measured: 0.99898 .. 1.0000000010 of mu F over the 204 loaded rows; the
+    low end is the first step's) and nothing sticks."""
+    import tomllib
+
+    md = (friction_run / "report.md").read_text()
+    name = report.FIGURES["friction"][0]
+    assert _non_blank(friction_run / name) and f"]({name})" in md
+    assert not (friction_run / report.FIGURES["stick_slip"][0]).exists()  # no per-node stick flags recorded
+    assert "holds no per-node stick flags" in md
+    mu = tomllib.loads((friction_run / "scene.toml").read_text())["contact"]["friction"]
+    assert mu == 0.1
+    h = {k: np.asarray(v) for k, v in _history(friction_run / "history.csv").items()}
+    data = report.fig_friction(report.RunData(friction_run), tmp_path / name)
+    t = h["time"] * 1e6
+    forces = _panel(data, "force (N)")["lines"]
+    expected = {"tangential force |T|": h["tangential_force"], f"mu F (mu = {mu:g})": mu * h["contact_force"]}
+    stick = _panel(data, "stick fraction")["lines"]
+    energy = _panel(data, "energy (J)")["lines"]
+    cols = {"kinetic": "kinetic_energy", "elastic": "elastic_energy", "friction work": "friction_work",
+            "total mechanical (total_energy)": "total_energy"}
+    assert set(forces) == set(expected) and set(stick) == {"stick fraction (of the contact area)"}
+    assert set(energy) == {*cols, "total + friction work"}
+    for label, y in expected.items():
+        np.testing.assert_allclose(forces[label][0], t, rtol=1e-12)
+        np.testing.assert_allclose(forces[label][1], y, rtol=1e-12, atol=0, err_msg=label)
+    np.testing.assert_allclose(stick["stick fraction (of the contact area)"][1], h["stick_fraction"], rtol=1e-12)
+    for label, col in cols.items():
+        np.testing.assert_allclose(energy[label][1], h[col], rtol=1e-12, err_msg=label)
+    np.testing.assert_allclose(energy["total + friction work"][1], h["total_energy"] + h["friction_work"], rtol=1e-12)
+    loaded = h["contact_force"] > 0.0
+    assert loaded.sum() > 100
+    ratio = forces["tangential force |T|"][1][loaded] / forces[f"mu F (mu = {mu:g})"][1][loaded]
+    assert np.all(np.abs(ratio - 1.0) < 2e-3)  # gross sliding: T = mu F within 0.2 %
+    assert np.all(stick["stick fraction (of the contact area)"][1] == 0.0)
+    # friction takes energy and never gives it: the work rises, and total + friction work stays at E0
+    assert np.all(np.diff(h["friction_work"]) >= 0.0) and h["friction_work"][-1] > 0.1 * h["total_energy"][0]
+    e0 = json.loads((friction_run / "summary.json").read_text())["energy_initial"]
+    np.testing.assert_allclose(energy["total + friction work"][1] - h["contact_work"], e0, rtol=1e-8)
+
+
+@pytest.mark.subprocess
+def test_friction_energy_partition_closes(friction_run):
+    """The partition carries the friction work: the bands sum to 1 within the ledger residual, the friction
+    band ends at summary.json's friction_dissipation over E0 (0.139 here)."""
+    summary = json.loads((friction_run / "summary.json").read_text())
+    _, terms, residual = report.energy_partition(report.RunData(friction_run))
+    assert "friction work (Coulomb)" in terms
+    total = np.sum(list(terms.values()), axis=0)
+    np.testing.assert_allclose(total - 1.0, residual, atol=1e-12)
+    assert np.max(np.abs(residual)) < 1e-8
+    assert terms["friction work (Coulomb)"][-1] == pytest.approx(
+        summary["friction_dissipation"] / summary["energy_initial"], rel=1e-12)
+
+
+@pytest.mark.subprocess
+def test_friction_table_against_the_rigid_body(friction_run):
+    """The table prints summary.json's e_t, angles, impulse, psi1 / psi2 and friction loss (4-5 digits) and,
+    beside them, the rigid body's gross-sliding impulse relations computed here with the run's e and k:
+    v_x' = V_t - mu (1 + e) V_n, w' = mu (1 + e) V_n / (k R), v_c' = v_x' - R w', psi = kappa v_c / (mu V_n).
+    Measured: e_t 0.88457 against 0.88454, the contact point's angle 46.16 against 46.09 deg, psi2 8.578
+    against 8.556 (Maw's e = 1, k = 0.4: psi1 - 4 chi = 8.501), friction loss 0.009059 against 0.009045 J."""
+    md = (friction_run / "report.md").read_text()
+    s = json.loads((friction_run / "summary.json").read_text())
+    table = _numbers_table(md, "Friction and oblique impact")
+    ball = s["scene"]["ball"]
+    mu, R, nu = 0.1, ball["radius"], ball["lame_lambda"] / (2 * (ball["lame_lambda"] + ball["lame_mu"]))
+    e, k, m, V_n = s["restitution"], s["inertia_ratio"], s["mass"], s["impact_speed"]
+    V_t = ball["speed"] * math.sin(math.radians(60.0))
+    p = mu * (1 + e) * V_n
+    v_x, w = V_t - p, p / (k * R)
+    v_c, v_z = v_x - R * w, e * V_n
+    kappa = 2 * (1 - nu) / (2 - nu)
+    assert table["regime"][1] == "gross sliding"
+    for key, ref, rel in [("restitution_tangential", v_x / V_t, 1e-3),
+                          ("rebound_angle", math.degrees(math.atan2(v_x, v_z)), 1e-3),
+                          ("rebound_angle_contact", math.degrees(math.atan2(v_c, v_z)), 1e-2),
+                          ("psi1", kappa * V_t / (mu * V_n), 1e-9), ("psi2", kappa * v_c / (mu * V_n), 1e-2)]:
+        sim, rig = (float(c.split()[0]) for c in table[key][:2])
+        assert sim == pytest.approx(s[key], rel=5e-5 if key == "restitution_tangential" else 5e-4), key
+        assert rig == pytest.approx(ref, rel=5e-4), key
+        assert s[key] == pytest.approx(ref, rel=rel), key
+    assert float(table["tangential_impulse"][1].split()[0]) == pytest.approx(-p * m, rel=5e-4)
+    loss = 0.5 * m * (V_t**2 - v_x**2) - 0.5 * k * m * R**2 * w**2
+    assert _value(table["friction_dissipation"][1]) == pytest.approx(loss, rel=5e-4)
+    assert _value(table["friction_dissipation"][0]) == pytest.approx(s["friction_dissipation"], rel=5e-4)
+    assert _value(table["friction_dissipation"][0]) == pytest.approx(loss, rel=1e-2)
+    chi = (1 - nu) * (1 + 1 / 0.4) / (2 - nu)
+    assert float(table["psi2"][2]) == pytest.approx(s["psi1"] - 4 * chi, rel=5e-4)
+    assert float(table["max T / (mu F) over the contact"][0]) == pytest.approx(1.0, abs=1e-4)
+    numbers = _numbers_table(md)  # the 3D rows: the rigid body's rebound beside the run's
+    assert _value(numbers["initial energy"][1]) == pytest.approx(0.5 * 4 / 3 * math.pi * R**3 * ball["density"]
+                                                                 * ball["speed"] ** 2, rel=5e-4)
+    assert "(rigid body)" in numbers["velocity_final"][1] and "(rigid body)" in numbers["angular_velocity_final"][1]
+
+
+def test_maw_psi2_curve():
+    """Maw, Barber and Fawcett for nu = 0.3: the issue's table at psi1 = 1 .. 5, 0 at psi1 = 0 and at
+    4 chi = 5.766, psi1 - 4 chi beyond; for another nu only the gross-sliding line."""
+    chi = 0.7 * 3.5 / 1.7
+    assert chi == pytest.approx(1.441, abs=5e-4)
+    for x, y in zip([1, 2, 3, 4, 5], [-0.06, -0.84, -1.38, -1.44, -0.77], strict=True):
+        assert report.maw_psi2(float(x), 0.3) == pytest.approx(y, abs=1e-12)
+    assert report.maw_psi2(4 * chi, 0.3) == pytest.approx(0.0, abs=1e-12)
+    assert report.maw_psi2(10.0, 0.3) == pytest.approx(10.0 - 4 * chi, rel=1e-12)
+    assert report.maw_psi2(0.5, 0.3) == pytest.approx(-0.03, abs=1e-12)  # linear from psi2(0) = 0
+    assert report.maw_psi2(-1.0, 0.3) is None and report.maw_psi2(3.0, 0.23) is None
+
+
+@pytest.mark.subprocess
+def test_stick_slip_map_of_recorded_flags(friction_run, tmp_path):
+    """With per-node flags in contact_patch.npz (`stick` records x candidates, `peak_stick`; here made up:
+    the loaded nodes within half the loaded radius stick) the report draws the map: each panel's stick and
+    slip points are the flagged candidates mirrored to the whole plane (the half model: a node off y = 0
+    twice), and the map is listed in report.md."""
+    folder = tmp_path / "copy"
+    shutil.copytree(friction_run, folder)
+    patch = dict(np.load(folder / "contact_patch.npz"))
+    r = np.hypot(patch["x"], patch["y"])
+
+    def flags(forces):
+        loaded = forces > 0
+        return loaded & (r < 0.5 * r[loaded].max()) if loaded.any() else loaded
+
+    patch["stick"] = np.array([flags(f) for f in patch["forces"]])
+    patch["peak_stick"] = flags(patch["peak_forces"])
+    np.savez(folder / "contact_patch.npz", **patch)
+    run = report.RunData(folder)
+    data = report.fig_stick_slip(run, tmp_path / "map.png")
+    assert _non_blank(tmp_path / "map.png")
+    from impact_fenicsx.analysis.report.friction import stick_panels
+
+    panels = stick_panels(run)
+    assert len(data) == len(panels) >= 4
+    copies = np.where(np.isclose(patch["y"], 0.0, atol=1e-12 * run.radius), 1, 2)  # half model: mirror in y
+    for panel, (_, _, i) in zip(data, panels, strict=True):
+        forces = patch["peak_forces"] if i is None else patch["forces"][i]
+        stick = patch["peak_stick"] if i is None else patch["stick"][i]
+        slip = (forces > 0) & ~stick
+        assert panel["lines"]["stick"][0].size == copies[stick].sum()
+        assert panel["lines"]["slip"][0].size == copies[slip].sum()
+        share = patch["weights"][stick].sum() / patch["weights"][forces > 0].sum()
+        assert f"stick {share:.2f} of the area" in panel["title"]
+    report.build(folder)
+    md = (folder / "report.md").read_text()
+    assert f"]({report.FIGURES['stick_slip'][0]})" in md and "holds no per-node stick flags" not in md

@@ -24,7 +24,10 @@ matplotlib figures), `wave_view` (the stress wave, pyvista in a subprocess), `vi
 pressure map from contact_patch.npz and its von Mises stress from fields.xdmf, pyvista in a subprocess),
 `tables` (the rows of the tables) and `writer` (report.md and report.html). Their public names are importable
 from here. A 3D run (summary.json's `kinematics` = "3d", issue 17) gets the energy and force figures, the two
-3D figures and its model's numbers; the axisymmetric stress figures are left out.
+3D figures and its model's numbers; the axisymmetric stress figures are left out. A run with Coulomb friction
+(issue 18, history.csv's tangential_force) gets `friction`'s figure of the tangential force beside mu F, the
+stick fraction and the energies, the stick/slip map where contact_patch.npz holds per-node stick flags, and a
+table of the rebound (e_t, angles, spin, psi1 / psi2, friction loss) beside the rigid body and Maw et al. 1976.
 """
 
 from __future__ import annotations
@@ -60,6 +63,14 @@ from .figures import (  # noqa: F401
     fig_pressure_rt,
     fig_residual_stress,
 )
+from .friction import (  # noqa: F401
+    FRICTION_HEADER,
+    fig_friction,
+    fig_stick_slip,
+    friction_rows,
+    maw_psi2,
+    rigid_body_rebound,
+)
 from .wave_view import (  # noqa: F401
     fig_wave,
     fig_wave_matplotlib,
@@ -90,6 +101,7 @@ from .writer import (  # noqa: F401
 
 __all__ = [
     "FIGURES",
+    "FRICTION_HEADER",
     "PARTITION_TERMS",
     "PERZYNA_HEADER",
     "PLASTIC_HEADER",
@@ -110,6 +122,7 @@ __all__ = [
     "fig_contact_patch",
     "fig_energy_partition",
     "fig_force",
+    "fig_friction",
     "fig_hysteresis",
     "fig_max_shear",
     "fig_perzyna",
@@ -117,14 +130,17 @@ __all__ = [
     "fig_pressure",
     "fig_pressure_rt",
     "fig_residual_stress",
+    "fig_stick_slip",
     "fig_stress_3d",
     "fig_wave",
     "fig_wave_matplotlib",
     "floor_rows",
+    "friction_rows",
     "hertz_first_yield",
     "hertz_p0",
     "hertz_perzyna_integral",
     "hertz_volume_integrals",
+    "maw_psi2",
     "model_rows",
     "permanent_approach",
     "perzyna_rows",
@@ -132,5 +148,6 @@ __all__ = [
     "plasticity_rows",
     "recovery_rows",
     "render_wave_pyvista",
+    "rigid_body_rebound",
     "tet_von_mises",
 ]

@@ -42,6 +42,8 @@ def fig_energy(run: RunData, path: Path) -> None:
     wp = run.plastic_work_history()
     if wp is not None:
         ax.plot(t, wp, "-.", label="plastic work")
+    if "friction_work" in h:
+        ax.plot(t, h["friction_work"], "-.", label="friction work")
     if "floor_kinetic_energy" in h:
         ax.plot(t, h["floor_kinetic_energy"] + h["floor_elastic_energy"], ":", label="floor (kinetic + elastic)")
     ax.set_xlabel("time after impact (us)")
@@ -249,7 +251,7 @@ def fig_perzyna(run: RunData, path: Path) -> None:
 
 # ---------------------------------------------------------------------------------------------- j2 and floor
 #: The ledger's terms as history.csv holds them (energy.py): (column, label, sign). initial = kinetic +
-#: elastic + potential (+ the floor's) + viscous + plastic (+ floor plastic) + absorbed - contact work.
+#: elastic + potential (+ the floor's) + viscous + plastic (+ floor plastic) + absorbed + friction - contact work.
 PARTITION_TERMS = (
     ("kinetic_energy", "kinetic (ball)", 1.0),
     ("elastic_energy", "stored elastic (ball)", 1.0),
@@ -259,6 +261,7 @@ PARTITION_TERMS = (
     ("floor_plastic_work", "plastic work (floor)", 1.0),
     ("dissipated_energy", "viscous (Kelvin-Voigt)", 1.0),
     ("absorbed_energy", "absorbed (floor dashpots)", 1.0),
+    ("friction_work", "friction work (Coulomb)", 1.0),
     ("contact_work", "taken by the contact (-W_c)", -1.0),
 )
 STATE_COLUMNS = ("kinetic_energy", "elastic_energy", "floor_kinetic_energy", "floor_elastic_energy")

@@ -39,6 +39,8 @@ FIGURES = {
     "residual": ("fig_residual_stress.png", "Residual stress after separation"),
     "patch": ("fig_contact_patch.png", "3D contact pressure on the floor plane beside Hertz"),
     "stress_3d": ("fig_stress_3d.png", "3D von Mises stress near the south pole at the peak force"),
+    "friction": ("fig_friction.png", "Tangential force beside mu F, the stick fraction and the energy partition"),
+    "stick_slip": ("fig_stick_slip.png", "Stick and slip zones on the contact patch"),
 }
 #: Plastic strain at the outline of the plastic zone drawn in the figures (or half the maximum, if smaller).
 PLASTIC_OUTLINE = 1e-4

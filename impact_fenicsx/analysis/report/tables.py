@@ -36,8 +36,7 @@ def comparison_rows(run: RunData) -> list[tuple[str, str, str, str]]:
          _fmt(_ball_restitution(run, 1.0), digits=6), ""),
         *([("restitution, relative speeds", _fmt(s.get("restitution_relative"), digits=6), "1", "")]
           if run.floor_mass is not None else []),
-        ("initial energy", _fmt(s.get("energy_initial"), "J"),
-         _fmt(0.5 * run.impact.mass * run.impact.speed**2 if run.impact else None, "J"), "0.068 J"),
+        ("initial energy", _fmt(s.get("energy_initial"), "J"), _fmt(_initial_energy(run), "J"), "0.068 J"),
     ]
     rows += floor_rows(run)
     rows += model_rows(run)
@@ -87,6 +86,18 @@ def comparison_rows(run: RunData) -> list[tuple[str, str, str, str]]:
     return rows
 
 
+def _initial_energy(run: RunData) -> float | None:
+    """The Hertz sphere's kinetic energy at first contact: 1/2 m (V_n^2 + V_t^2) + 1/2 (2/5 m R^2) |w|^2, with
+    V_t = ball.speed sin(ball.angle) and w = ball.spin (both 0 for a normal impact)."""
+    if run.impact is None:
+        return None
+    ball = run.scene.get("ball") or {}
+    v_t = float(ball.get("speed", 0.0)) * math.sin(math.radians(float(ball.get("angle") or 0.0)))
+    spin = np.asarray(ball.get("spin") or [0.0, 0.0, 0.0], dtype=float)
+    m = run.impact.mass
+    return 0.5 * m * (run.impact.speed**2 + v_t**2) + 0.2 * m * run.radius**2 * float(spin @ spin)
+
+
 def _vector(v, unit: str) -> str:
     """[x, y, z] with 4 significant digits and the unit; n/a if missing."""
     if not v:
@@ -102,13 +113,20 @@ def model_rows(run: RunData) -> list[tuple[str, str, str, str]]:
         return []
     s = run.summary
     hz = s.get("hertz") or {}
+    from .friction import is_oblique, rigid_body_rebound
+
+    v_ref = f"[0, 0, {run.speed:.4g}] m/s" if run.speed > 0 else ""
+    w_ref = "[0, 0, 0] rad/s"
+    ref = rigid_body_rebound(run) if is_oblique(run) else None
+    if ref is not None:  # an oblique impact or spin: the rigid body's rebound with the run's e (friction.py)
+        v_ref = f"[{ref['velocity_x']:.4g}, 0, {ref['velocity_z']:.4g}] m/s (rigid body)"
+        w_ref = f"[0, {ref['angular_velocity_y']:.4g}, 0] rad/s (rigid body)"
     rows = [
         ("kinematics", "3d", "", "axisymmetric"),
         ("symmetry", str(s.get("symmetry") or "none"), "", ""),
         ("dofs", str(s.get("dofs")), "", ""),
-        ("velocity_final", _vector(s.get("velocity_final"), "m/s"),
-         f"[0, 0, {run.speed:.4g}] m/s" if run.speed > 0 else "", ""),
-        ("angular_velocity_final", _vector(s.get("angular_velocity_final"), "rad/s"), "[0, 0, 0] rad/s", ""),
+        ("velocity_final", _vector(s.get("velocity_final"), "m/s"), v_ref, ""),
+        ("angular_velocity_final", _vector(s.get("angular_velocity_final"), "rad/s"), w_ref, ""),
     ]
     if run.patch is not None:
         from .view3d import patch_pressure

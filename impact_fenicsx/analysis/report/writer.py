@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import html
+import math
 import logging
 import time
 from pathlib import Path
@@ -20,6 +21,14 @@ from .figures import (
     fig_pressure,
     fig_pressure_rt,
     fig_residual_stress,
+)
+from .friction import (
+    FRICTION_HEADER,
+    FRICTION_NOTE,
+    fig_friction,
+    fig_stick_slip,
+    friction_coefficient,
+    friction_rows,
 )
 from .run_data import FIGURES, RunData
 from .tables import (
@@ -59,6 +68,13 @@ def build(folder: Path) -> Path:
                  ("max_shear", fig_max_shear), ("contours", fig_contours), ("perzyna", fig_perzyna)]
     else:
         notes.append("No stresses in this run (stress.enabled = false): stress figures left out.")
+    if "tangential_force" in run.history:  # Coulomb friction (issue 18)
+        jobs.append(("friction", fig_friction))
+        if run.patch is not None and "stick" in run.patch:
+            jobs.append(("stick_slip", fig_stick_slip))
+        elif run.is_3d:
+            notes.append("contact_patch.npz holds no per-node stick flags: the stick/slip map is left out (the "
+                         "stick fraction of history.csv is drawn in fig_friction.png).")
     for key, fn in jobs:
         name, _ = FIGURES[key]
         try:
@@ -83,6 +99,9 @@ def build(folder: Path) -> Path:
 def _extra_tables(run: RunData) -> list[tuple[str, tuple[str, ...], list[tuple[str, ...]], list[str]]]:
     """(title, header, rows, paragraphs after it) of the tables beyond "Numbers": plasticity, Perzyna."""
     out = []
+    frow = friction_rows(run)
+    if frow:
+        out.append(("Friction and oblique impact", FRICTION_HEADER, frow, [FRICTION_NOTE]))
     prow = plasticity_rows(run)
     if prow:
         out.append(("Plasticity: against Thornton 1997", PLASTIC_HEADER, prow, [
@@ -115,6 +134,12 @@ def _header(run: RunData) -> tuple[str, list[str]]:
         lines.append(f"Model: kinematics 3d, {sym or 'whole'} ball ({s.get('kinematics_reason', '')}), "
                      f"{s.get('dofs')} dofs, {s.get('ncandidates')} contact candidates; solver {s.get('ksp')}.")
     ball = sc.get("ball", {})
+    mu = friction_coefficient(run)
+    angle, spin = float(ball.get("angle") or 0.0), ball.get("spin") or [0.0, 0.0, 0.0]
+    if mu > 0 or angle != 0 or any(float(w) != 0 for w in spin):
+        v_t = float(ball.get("speed", 0.0)) * math.sin(math.radians(angle))
+        lines.append(f"Incidence: {angle:g} deg from the normal, V_n = {run.speed:.4g} m/s, V_t = {v_t:.4g} m/s, "
+                     f"spin [{', '.join(f'{float(w):g}' for w in spin)}] rad/s; Coulomb friction mu = {mu:g}.")
     if run.model == "j2":
         lines.append(f"Ball: j2 (von Mises, small strains), Y = {run.yield_strength / 1e9:g} GPa, hardening "
                      f"{float(ball.get('hardening_modulus') or 0.0) / 1e9:g} GPa, Perzyna viscosity mu = "
