@@ -53,6 +53,7 @@ CONDITIONS = {
     "absorbing": "floor.support = 'absorbing'",
     "floor_j2": "floor.model = 'j2'",
     "impacts": "ball.impacts > 1",
+    "friction": "contact.friction > 0",
     "stress": "stress.enabled",
     "stress_xdmf": "stress fields in output.fields",
     "xdmf": "output.xdmf",
@@ -87,6 +88,7 @@ def conditions(scene) -> set[str]:
         "absorbing": scene.floor.deformable and scene.floor.support == "absorbing",
         "floor_j2": floor_j2,
         "impacts": scene.ball.impacts > 1,
+        "friction": scene.contact.friction > 0.0,
         "stress": scene.stress.enabled,
         "stress_xdmf": scene.stress.enabled and any(f not in ("displacement", "velocity")
                                                     for f in scene.output.fields),
@@ -164,6 +166,12 @@ HISTORY = (
     Entry("floor_kinetic_energy", "J", "kinetic energy of the floor", "floor"),
     Entry("floor_elastic_energy", "J", "elastic energy stored in the floor", "floor"),
     Entry("absorbed_energy", "J", "energy absorbed by the floor's dashpots so far", "absorbing"),
+    Entry("tangential_force", "N", "magnitude of the total friction force on the ball (the whole ball's)",
+          "friction"),
+    Entry("friction_work", "J", "energy taken by friction so far (>= 0: the friction forces' work on the ball, "
+          "negated)", "friction"),
+    Entry("stick_fraction", "1", "share of the contact area (lumped nodal areas) whose nodes stick over the step",
+          "friction"),
 )
 
 _IMPACT = "the first impact's"
@@ -233,6 +241,21 @@ SUMMARY = (
     Entry("velocity_final", "m/s", "the ball's centre-of-mass velocity at the end, [x, y, z]"),
     Entry("angular_velocity_final", "rad/s", "the ball's angular velocity about its centre of mass at the end, "
           "[x, y, z]"),
+    Entry("inertia_ratio", "1", "the ball's moment of inertia about y over m R^2, of the model's own mass matrix "
+          "(0.4 for a solid sphere; a lumped mass puts mass on the surface nodes)", "3d"),
+    Entry("restitution_tangential", "1", "the centre of mass's tangential velocity (x) after over before the "
+          "impact; null without a tangential speed or a separation", "3d"),
+    Entry("rebound_angle", "deg", "angle of the centre of mass's rebound velocity from the normal (positive along "
+          "+x); null without separation", "3d"),
+    Entry("rebound_angle_contact", "deg", "angle of the contact point's rebound velocity v_x' - R w_y' from the "
+          "normal (Chung and Ooi 2011's recoil angle); null without separation", "3d"),
+    Entry("tangential_impulse", "N s", "x component of the friction impulse on the whole ball", "3d"),
+    Entry("friction_dissipation", "J", "energy taken by friction over the run", "3d"),
+    Entry("psi1", "1", "Maw, Barber and Fawcett's incidence at the contact point, kappa v_c / (mu V_n), kappa = "
+          "2 (1 - nu) / (2 - nu); null without friction", "3d"),
+    Entry("psi2", "1", "the same at separation, over the incident V_n; null without friction or separation", "3d"),
+    Entry("friction_uzawa_steps", "", "steps whose stick-slip active set cycled and were finished by the Tresca "
+          "projection (solve/active_set.py)", "friction"),
     Entry("ranks", "", "MPI ranks of the run"),
     Entry("mesh_key", "", "digest of the mesh parameters (the file name of the cached mesh in meshes/)"),
     Entry("mesh_generated", "", "true when the mesh was generated, false when read from the cache"),

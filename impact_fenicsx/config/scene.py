@@ -30,6 +30,7 @@ from .schema import (
     STEPS_OR_SECONDS,
     STR,
     STR_LIST,
+    VECTOR3,
     Group,
     Ref,
     Rule,
@@ -117,6 +118,11 @@ class BallConfig:
     viscoplastic_viscosity: float = key(
         FLOAT, 0.0, ge=0.0, unit="Pa s",
         doc="Perzyna viscosity of the j2 ball (thesis eqs. 1.32, 1.37; 0: rate independent)")
+    angle: float = key(FLOAT, 0.0, ge=0.0, lt=90.0, unit="deg",
+                       doc="incidence angle from the floor normal; ball.speed is the resultant speed, the tangential "
+                           "velocity points along +x (3D)")
+    spin: tuple[float, float, float] = key(VECTOR3, (0.0, 0.0, 0.0), unit="rad/s",
+                                           doc="initial angular velocity [wx, wy, wz] of the ball (3D)")
     impacts: int = key(INT, 1, ge=1, le=1000,
                        doc="impacts on the same spot: after each separation the ball is sent back at ball.speed")
     material_form: str = "lame"  # which pair was given: "youngs" (E, nu) or "lame" (lambda, mu)
@@ -277,6 +283,8 @@ class ContactConfig:
     max_it: int = key(INT, 500, ge=1, doc="LCP iterations per step")
     candidate_factor: float = key(FLOAT, 3.0, ge=1.0, le=100.0, unit="1",
                                   doc="contact candidate nodes out to this many predicted contact radii")
+    friction: float = key(FLOAT, 0.0, ge=0.0, le=10.0, unit="1",
+                          doc="Coulomb's friction coefficient mu of the ball on the floor (0: frictionless; 3D)")
     energy_tolerance: float = key(
         FLOAT, 1e-3, gt=0.0, unit="1",
         doc="allowed energy rise, relative to the initial energy, before the run stops as unstable")
@@ -396,8 +404,15 @@ class Scene:
 
     @property
     def impact_speed(self) -> float:
-        """Speed at first contact, sqrt(speed^2 + 2 g h), m/s."""
-        return math.sqrt(self.ball.speed**2 + 2.0 * self.gravity * self.ball.drop_height)
+        """Normal speed at first contact, sqrt((speed cos(angle))^2 + 2 g h), m/s (the speed itself for a normal
+        impact): what Hertz, the time step and the normal restitution are counted in."""
+        normal = self.ball.speed * math.cos(math.radians(self.ball.angle))
+        return math.sqrt(normal**2 + 2.0 * self.gravity * self.ball.drop_height)
+
+    @property
+    def tangential_speed(self) -> float:
+        """Tangential speed at first contact, speed sin(angle), along +x, m/s."""
+        return self.ball.speed * math.sin(math.radians(self.ball.angle))
 
     @property
     def wave_speed(self) -> float:
@@ -524,12 +539,12 @@ class Scene:
 
 
 def _motion(v) -> dict:
-    """What breaks the symmetries of a scene: an oblique incidence angle (degrees), a spin (rad/s), a floor
-    without an axis (keys that later sections add; absent keys count as zero)."""
+    """What breaks the symmetries of a scene: an oblique incidence angle (degrees), a spin (rad/s), and friction,
+    which only the 3D model carries so far (absent keys count as zero)."""
     get = v.get if isinstance(v, dict) else (lambda k, d=None: d)
     angle = get("ball.angle", 0.0) or 0.0
     spin = tuple(get("ball.spin", (0.0, 0.0, 0.0)) or (0.0, 0.0, 0.0))
-    return {"angle": float(angle), "spin": spin}
+    return {"angle": float(angle), "spin": spin, "friction": float(get("contact.friction", 0.0) or 0.0)}
 
 
 def _kinematics_of(values: dict) -> tuple[str, str]:
@@ -545,6 +560,9 @@ def _kinematics_of(values: dict) -> tuple[str, str]:
     if oblique or spinning:
         why = " and ".join(w for w, on in (("an oblique impact", oblique), ("a spin", spinning)) if on)
         return "3d", f"geometry.kinematics = 'auto': {why} is not axisymmetric"
+    if motion["friction"] > 0.0:
+        return "3d", ("geometry.kinematics = 'auto': friction (contact.friction > 0) is modelled in 3D only so far "
+                      "(the axisymmetric radial micro-slip is not built yet)")
     return "axisymmetric", ("geometry.kinematics = 'auto': a normal impact of a ball of revolution on an "
                             "axisymmetric floor with no spin")
 
@@ -576,11 +594,8 @@ def resolve_symmetry(scene) -> tuple[str | None, str]:
 
 def _flat(scene) -> dict:
     """The flat "section.key" values that the kinematics depend on."""
-    out = {"geometry.kinematics": scene.geometry.kinematics, "geometry.symmetry": scene.geometry.symmetry}
-    for k in ("angle", "spin"):
-        if hasattr(scene.ball, k):
-            out[f"ball.{k}"] = getattr(scene.ball, k)
-    return out
+    return {"geometry.kinematics": scene.geometry.kinematics, "geometry.symmetry": scene.geometry.symmetry,
+            "ball.angle": scene.ball.angle, "ball.spin": scene.ball.spin, "contact.friction": scene.contact.friction}
 
 
 def _symmetry_broken(v) -> str | None:
@@ -615,6 +630,10 @@ THREE_D_REFUSED = (
      "stress recovery is axisymmetric so far: set stress.enabled = false (fields.xdmf carries u and v in 3D)"),
     ("mesh.degree", lambda v: v["mesh.degree"] != 1,
      "the 3D ball is meshed with P1 tetrahedra so far: mesh.degree = 1"),
+    ("ball.impacts", lambda v: v["ball.impacts"] > 1 and (v["ball.angle"] != 0.0 or v["contact.friction"] > 0.0
+                                                         or any(w != 0.0 for w in v["ball.spin"])),
+     "the relaunch after each impact sends the ball back along the normal only: ball.impacts = 1 for an oblique, "
+     "spinning or frictional 3D impact"),
     ("solver.step", lambda v: v["solver.step"] == "newton",
      "the 3D step is its own active-set solver: solver.step = 'auto'"),
 )
@@ -633,6 +652,14 @@ def _three_d_rules() -> tuple:
                                 "geometry.kinematics = '3d' or leave geometry.symmetry = 'auto'"))
     rules.append(Rule(("geometry.symmetry",), lambda v: _symmetry_broken(v) is not None,
                       lambda v: _symmetry_broken(v)))
+    rules.append(Rule(("geometry.kinematics", "ball.angle", "ball.spin", "contact.friction"),
+                      lambda v: v["geometry.kinematics"] == "axisymmetric" and (
+                          v["ball.angle"] != 0.0 or any(w != 0.0 for w in v["ball.spin"])
+                          or v["contact.friction"] > 0.0),
+                      lambda v: "geometry.kinematics = 'axisymmetric' models a normal, frictionless impact without "
+                                f"spin, but ball.angle = {fmt(v['ball.angle'])}, ball.spin = "
+                                f"{fmt(list(v['ball.spin']))}, contact.friction = {fmt(v['contact.friction'])}: use "
+                                "geometry.kinematics = '3d' or 'auto'"))
     return tuple(rules)
 
 

@@ -27,6 +27,7 @@ from typing import Any
 
 # Kinds of values.
 FLOAT, INT, BOOL, STR, STR_LIST, STEPS_OR_SECONDS = "float", "int", "bool", "str", "list of str", "steps|time"
+VECTOR3 = "3 floats"  # a vector [x, y, z] of finite numbers
 STEM = "__stem__"  # pseudo key holding the scene file stem while defaults are resolved
 
 
@@ -207,6 +208,15 @@ def _convert(kind: str, value: Any) -> Any:
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
             raise _Bad(f"expected a list of strings, got {_kind_name(value)}")
         return tuple(value)
+    if kind == VECTOR3:
+        if (not isinstance(value, (list, tuple)) or len(value) != 3
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+            got = fmt(list(value)) if isinstance(value, (list, tuple)) else _kind_name(value)
+            raise _Bad(f"expected a list of 3 numbers [x, y, z], got {got}")
+        out = tuple(float(v) for v in value)
+        if not all(math.isfinite(v) for v in out):
+            raise _Bad("expected 3 finite numbers")
+        return out
     if kind == STEPS_OR_SECONDS:
         expected = "expected a number of steps >= 1 or a wall time like '600s'"
         if isinstance(value, str):

@@ -132,8 +132,18 @@ class Body:
             self.scheme.mass_mult(ones, self.scheme.tmp)
             # lumped nodal mass (row sums); a symmetry dof carries no mass in M: take the node's largest
             self._nodal_mass = self.scheme.tmp.array_r.reshape(n, 3).max(axis=1).copy()
+            # the second moment int rho x_j x_k dV = X_k^T M X_j with the scheme's own mass matrix (consistent or
+            # lumped: the inertia the model has), from the z dofs (no symmetry plane holds them)
+            second = np.zeros((3, 3))
+            for j in range(3):
+                ones.set(0.0)
+                ones.array.reshape(n, 3)[:, 2] = pos[:, j]
+                self.scheme.mass_mult(ones, self.scheme.tmp)
+                second[j] = self.scheme.tmp.array_r.reshape(n, 3)[:, 2] @ pos
+            self._second_moment = second
             ones.destroy()
         parts = rigid_body_motion(pos, p, self._nodal_mass)
+        parts["second_moment"] = self._second_moment
         comm = self.msh.comm
         reduced = {k: comm.allreduce(v, op=MPI.SUM) for k, v in parts.items()}
         return finish_rigid_body_motion(reduced, mirror_images(symmetry))
@@ -299,3 +309,11 @@ def build_contact_3d(scene, ball: Body, cand: CandidateSet, timers) -> tuple[Con
         weights = cand.gather(w.array).copy()
         w.destroy()
     return pair, weights
+
+
+def rigid_motion(body: Body, velocity: np.ndarray, spin: np.ndarray) -> None:
+    """Initial state of the 3D ball: the rigid motion v = V + w x X (m/s; X from the ball's centre, the origin),
+    in the small-strain kinematics an exact zero-strain field (test: tests/run/test_impact_3d.py)."""
+    n = body.V.dofmap.index_map.size_local
+    X = body.owned_node_coordinates()
+    body.scheme.v.array[:] = (np.asarray(velocity)[None, :] + np.cross(np.asarray(spin), X)).ravel()[: 3 * n]

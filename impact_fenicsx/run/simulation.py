@@ -25,10 +25,19 @@ from ..contact import ContactError
 from ..contact.lcp import certificate
 from ..energy import EnergyLedger
 from ..errors import InstabilityError
+from ..geometry.kinematics import mirror_images
 from ..solve.ksp import OptionsScope
 from ..solve.linear import LinearStep
 from ..solve.newton import NewtonStep
-from .model import build_ball, build_ball_3d, build_contact, build_contact_3d, build_floor, rigid_translation
+from .model import (
+    build_ball,
+    build_ball_3d,
+    build_contact,
+    build_contact_3d,
+    build_floor,
+    rigid_motion,
+    rigid_translation,
+)
 from .plan import plan_run
 from .timing import Timers
 
@@ -95,6 +104,11 @@ class LoopState:
     dent_time: float = 0.0  # s
     floor_dent_sum: float = 0.0  # m s, time integral of -u_z of the floor's top face on the axis
     impacts: list = field(default_factory=list)  # the records of the finished impacts
+    # friction (3D): the whole ball's tangential impulse so far (N s, vector) and the contact state the step's
+    # active set starts from (per candidate: whether it sticks, its friction force x, y in N)
+    tangential_impulse: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    stick: list = field(default_factory=list)
+    friction_forces: list = field(default_factory=list)
 
 
 class _OutsideNodes:
@@ -187,6 +201,7 @@ class ImpactSimulation:
                 self.solver = ActiveSetStep(self.bodies, self.pair, sc.contact, sc.solver, comm, self.scope,
                                             self.timers, defaults)
                 self._outside = _OutsideNodes(ball, self.cand)
+                self.solver.pair_weights = self.weights
             elif self.newton:
                 self.solver = NewtonStep(self.bodies, self.pair, sc, comm, self.scope, self.timers)
                 self.solver.set_force_scale(plan.hertz["max_contact_force"] if plan.hertz
@@ -206,6 +221,9 @@ class ImpactSimulation:
         dissipated = ("viscous",) + (("plastic",) if self.ball_plastic else ()) \
             + (("floor_plastic",) if self.floor_plastic else ()) \
             + (("absorbed",) if self.floor is not None and self.floor.dashpots is not None else ())
+        self.friction = sc.contact.friction > 0.0
+        if self.friction:
+            dissipated += ("friction",)
         works = ("contact_work", "relaunch_work") if sc.ball.impacts > 1 else ("contact_work",)
         terms = {"kinetic": ball.kinetic_energy, "elastic": ball.elastic_energy, "potential": ball.potential_energy}
         if self.copies != 1:  # the ledger is the whole ball's
@@ -217,9 +235,13 @@ class ImpactSimulation:
             + (("floor_plastic_work",) if self.floor_plastic else ()) \
             + (("newton_iterations",) if self.newton else ()) \
             + (("floor_kinetic_energy", "floor_elastic_energy") if self.floor is not None else ()) \
-            + (("absorbed_energy",) if "absorbed" in dissipated else ())
+            + (("absorbed_energy",) if "absorbed" in dissipated else ()) \
+            + (("tangential_force", "friction_work", "stick_fraction") if self.friction else ())
         # initial state: rigid translation towards the floor, touching it at the south pole
-        rigid_translation(ball, plan.impact_speed)
+        if self.kinematics == "3d":
+            rigid_motion(ball, np.array([sc.tangential_speed, 0.0, -plan.impact_speed]), np.array(sc.ball.spin))
+        else:
+            rigid_translation(ball, plan.impact_speed)
         # energies are judged relative to the initial energy, or for a ball at rest to m g size_contact
         self.energy_initial = self.ledger.start(self.mass * max(sc.gravity, 1e-30) * sc.mesh.size_contact)
 
@@ -283,6 +305,9 @@ class ImpactSimulation:
         forces = np.zeros(n) if self._force_scale is not None else st.lam
         scheme_name = ball.scheme.name
         phi0_pole = pair.phi0[0]  # candidate 0 is the south pole, on the axis
+        if self.kinematics == "3d":
+            self.solver.restore_contact_state(st.lam, st.stick, st.friction_forces)
+        images = mirror_images(self.symmetry)
         while True:
             t_step = time.perf_counter()
             t = st.t
@@ -319,6 +344,16 @@ class ImpactSimulation:
                 ledger.add("plastic", self.copies * res.plastic_work)
             if self.floor_plastic:
                 ledger.add("floor_plastic", res.floor_plastic_work)
+            if self.friction:
+                ledger.add("friction", -self.copies * res.friction_work)
+                if res.tangential_force is not None:
+                    full = sum(R @ res.tangential_force for R in images)
+                    st.tangential_impulse = [a + h * b for a, b in zip(st.tangential_impulse, full, strict=True)]
+                    tangential = float(np.linalg.norm(full))
+                else:
+                    tangential = 0.0
+                st.stick = self.solver.stick.tolist() if active.size else []
+                st.friction_forces = self.solver.t_force.tolist() if active.size else []
             force = float(lam_new @ self.force_weights)
             if active.size and self.kinematics == "3d":
                 st.had_contact = True
@@ -409,6 +444,8 @@ class ImpactSimulation:
                     row += (energies["floor_kinetic"], energies["floor_elastic"])
                 if "absorbed" in ledger.accumulated:
                     row += (ledger.accumulated["absorbed"],)
+                if self.friction:
+                    row += (tangential, ledger.accumulated["friction"], res.stick_fraction if active.size else 0.0)
                 st.history.append(row)
                 if rel > tol_e:
                     raise InstabilityError(
@@ -628,9 +665,46 @@ class ImpactSimulation:
             out["velocity_final"] = [float(c) for c in motion["velocity"]]
             out["angular_velocity_final"] = [float(c) for c in motion["angular_velocity"]]
             self._rotation_warning(float(np.linalg.norm(motion["angular_velocity"])))
+            out.update(self._tangential_summary(motion["velocity"], motion["angular_velocity"]))
         else:  # a body of revolution moves along its axis and does not turn
             out["velocity_final"] = [0.0, 0.0, float(self.ball.mean_vertical_velocity())]
             out["angular_velocity_final"] = [0.0, 0.0, 0.0]
+        return out
+
+    def _tangential_summary(self, v: np.ndarray, w: np.ndarray) -> dict:
+        """The oblique impact's rebound (SI units, angles in degrees from the normal, positive along +x):
+
+            e_t = v_x' / V_t,   rebound angle atan(v_x' / v_z'),
+            contact point v_c = v + w x r_c with r_c = (0, 0, -R): v_cx = v_x - R w_y,
+            rebound_angle_contact = atan(v_cx' / v_z') (Chung and Ooi 2011's recoil angle),
+            psi = kappa v_cx / (mu V_n), kappa = 2 (1 - nu) / (2 - nu) (Maw, Barber and Fawcett 1976; psi1 before,
+            psi2 after the impact, both over the incident normal speed V_n),
+
+        with V_t = ball.speed sin(angle), V_n the normal impact speed. None where undefined (no tangential
+        speed, no friction, no separation)."""
+        sc = self.scene
+        R, mu = sc.ball.radius, sc.contact.friction
+        V_t, V_n = sc.tangential_speed, self.plan.impact_speed
+        w0 = np.asarray(sc.ball.spin, dtype=float)
+        separated = self.state.separated_at is not None
+        vc0 = V_t - R * w0[1]
+        vc1 = float(v[0] - R * w[1])
+        nu = sc.ball.poisson_ratio
+        kappa = 2.0 * (1.0 - nu) / (2.0 - nu)
+        usable = separated and V_n > 0.0
+        inertia = self.ball.rigid_body_motion(self.symmetry)["inertia"]
+        out = {
+            "inertia_ratio": float(inertia[1, 1]) / (self.mass * R**2),
+            "restitution_tangential": float(v[0]) / V_t if (separated and V_t > 0.0) else None,
+            "rebound_angle": math.degrees(math.atan2(float(v[0]), float(v[2]))) if separated else None,
+            "rebound_angle_contact": math.degrees(math.atan2(vc1, float(v[2]))) if separated else None,
+            "tangential_impulse": float(self.state.tangential_impulse[0]),
+            "friction_dissipation": float(self.ledger.accumulated.get("friction", 0.0)),
+            "psi1": kappa * vc0 / (mu * V_n) if (mu > 0.0 and V_n > 0.0) else None,
+            "psi2": kappa * vc1 / (mu * V_n) if (mu > 0.0 and usable) else None,
+        }
+        if mu > 0.0:
+            out["friction_uzawa_steps"] = int(self.solver.uzawa_steps)
         return out
 
     def _rotation_warning(self, spin: float) -> None:

@@ -14,6 +14,16 @@ method (Hintermueller, Ito and Kunisch 2002, SIAM J. Optim. 13) guesses the set 
 equality, solves S x = b with x_A = l_A, reads the multipliers mu = (S x - b)_A = h lambda_A, and updates
 A = {mu > 0} u {x < l} until A repeats; it converges in a few iterations from the last step's set.
 
+Coulomb friction (contact.friction = mu > 0) adds the tangential dofs of each contact node, with the slip over the
+step s_i = u_t^{k+1} - u_t^k = h v_t^k + h/2 x_t (the plane is at rest) and the friction force t_i (N) on the ball:
+|t_i| <= mu lambda_i, s_i = 0 where |t_i| < mu lambda_i (stick), t_i = -mu lambda_i s_i / |s_i| otherwise (slip):
+the isotropic Coulomb disk, not a pyramid. The same active-set iteration classifies the contact nodes by
+q_i = t_i - c_i s_i (Alart and Curnier 1991; the primal-dual active set of Hueeber, Stadler and Wohlmuth 2008,
+SIAM J. Sci. Comput. 30), c_i = 2 S_ii / h^2 the node's stiffness against slip: stick where |q_i| <= mu lambda_i
+(both tangential dofs fixed at zero slip, t_i their multiplier), slip otherwise (t_i = mu lambda_i q_i / |q_i|
+applied as a load, lambda_i of the last iterate: a Tresca fixed point inside the active set), until the sets
+repeat and the slip forces move by less than FRICTION_TOL of the largest mu lambda.
+
 Each solve is CG on the projected operator P S P + (I - P) (P zeroes the rows and columns of A), preconditioned by
 P B P + (I - P) with B the GAMG (or any PC) of S, built once: neither a Delassus matrix nor a factorisation is held,
 and the only replicated arrays are the candidates' values (one Allreduce a solve). Collective.
@@ -26,6 +36,7 @@ import time
 
 import numpy as np
 from dolfinx import fem
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from ..contact import ContactError
@@ -36,6 +47,24 @@ from .linear import StepResult
 log = logging.getLogger(__name__)
 
 DEFAULT_RTOL_3D = 1e-8  # the CG tolerance relative to the step's right-hand side, unless solver.rtol is given
+FRICTION_TOL = 1e-8  # the friction fixed point's change of the slip forces, relative to the largest mu lambda
+UZAWA_STEP = 0.5  # rho of the Tresca projection t <- proj(t - rho c s) after a stick-slip cycle
+ANDERSON_DEPTH = 5  # the slip forces' fixed point is accelerated over this many past iterates (Anderson 1965)
+
+
+def _anderson(history: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """The next iterate of the fixed point x = g(x) from the pairs (x_j, g_j) of the last iterations (Anderson
+    1965; Walker and Ni 2011, SIAM J. Numer. Anal. 49, eq. 2.2 with beta = 1): with f_j = g_j - x_j,
+    gamma = argmin |f_k - dF gamma| over the differences dF of successive f (dG of successive g), and
+    x_{k+1} = g_k - dG gamma. With one pair it is the plain fixed-point step g_k."""
+    g_k = history[-1][1]
+    if len(history) < 2:
+        return g_k
+    f = np.array([g - x for x, g in history])
+    g = np.array([g for _, g in history])
+    dF, dG = np.diff(f, axis=0).T, np.diff(g, axis=0).T
+    gamma = np.linalg.lstsq(dF, f[-1], rcond=None)[0]
+    return g_k - dG @ gamma
 
 
 def rigid_body_modes(V: fem.FunctionSpace) -> PETSc.NullSpace:
@@ -132,6 +161,7 @@ class ActiveSetStep:
         self.timers = timers
         self.tol = contact.tol
         self.max_it = contact.max_it
+        self.friction = getattr(contact, "friction", 0.0)
         scheme = self.body.scheme
         if not getattr(scheme, "impulse", False) or not hasattr(scheme, "dv"):
             raise ValueError(f"the 3D step needs an impulse scheme ('thesis' or 'redistributed'), not {scheme.name!r}")
@@ -232,19 +262,53 @@ class ActiveSetStep:
         self.y = S.createVecRight()
         self._objects += [self.rhs, self.x, self.z, self.r, self.y]
         self.active = np.zeros(n, dtype=bool)
+        self.stick = np.zeros(n, dtype=bool)
+        self.t_force = np.zeros((n, 2))  # N, friction forces on the ball at the candidates (x, y)
+        self._buf3 = np.zeros((n, 3))
+        self._out3 = np.zeros((n, 3))
+        if self.friction > 0.0:
+            # c_i = 2 S_ii / h^2 (N/m) of the node's tangential dofs that are free (a symmetry plane's dof is a
+            # Dirichlet row of S with 1 on the diagonal: left out; both fixed, on the axis: no slip at all)
+            diag = S.createVecRight()
+            self.S_aij.getDiagonal(diag)
+            for bc in self.body.bcs:
+                owned = bc.dof_indices()[0]
+                diag.array[owned[owned < diag.getLocalSize()]] = 0.0
+            d = self._gather3(diag.array_r)[:, :2]
+            self.c_slip = 2.0 * d.max(axis=1) / self.h**2
+            diag.destroy()
+            self.bf = S.createVecRight()
+            self._objects.append(self.bf)
         self.iterations = self.solves = 0
         self.ksp_iterations = 0
+        self.uzawa_steps = 0  # steps whose friction needed the projection after a stick-slip cycle
+        self.pair_weights = None  # the candidates' lumped contact areas (m^2), for the stick fraction
         self.setups = 1
 
     # -- one projected solve -------------------------------------------------------------------------------
-    def _set_fixed(self, fixed_mask: np.ndarray) -> None:
-        """Make the candidates in `fixed_mask` (candidate order, all ranks) the constrained dofs of P."""
+    def _set_fixed(self, fixed_mask: np.ndarray, stick: np.ndarray | None = None) -> None:
+        """Make the vertical dofs of the candidates in `fixed_mask` (candidate order, all ranks), and the tangential
+        dofs of those in `stick`, the constrained dofs of P."""
         self.keep.set(1.0)
         self.fixed.set(0.0)
-        mine = fixed_mask[self.pair.cand.slots]
-        rows = self.rows[mine]
+        slots = self.pair.cand.slots
+        rows = self.rows[fixed_mask[slots]]
+        if stick is not None:
+            st = self.rows[stick[slots]]
+            rows = np.concatenate([rows, st - 2, st - 1])
         self.keep.array[rows] = 0.0
         self.fixed.array[rows] = 1.0
+
+    def _gather3(self, local: np.ndarray) -> np.ndarray:
+        """(n, 3): the x, y, z values of a dof vector's owned array at the candidates, on every rank (a view of one
+        buffer that the next call overwrites: copy what is kept). Collective."""
+        buf = self._buf3
+        buf[:] = 0.0
+        slots = self.pair.cand.slots
+        for c in range(3):
+            buf[slots, c] = local[self.rows - 2 + c]
+        self.comm.Allreduce(buf, self._out3, op=MPI.SUM)
+        return self._out3
 
     def _solve(self, b: PETSc.Vec, x: PETSc.Vec, what: str) -> int:
         """x <- the solution of S x = b with x fixed at its current values on the constrained dofs. Collective."""
@@ -301,11 +365,16 @@ class ActiveSetStep:
             if not active.any():  # free flight: nothing touches
                 self.lam_new[:] = 0.0
                 self.g_new[:] = gap
+                self.stick[:] = False
+                self.t_force[:] = 0.0
                 sc.accept_increment(self.x)
                 self._finish(result, its0, lam, g)
                 return result
         t_l = time.perf_counter()
-        active = self._active_set(b, lb, active, gap_tol, where)
+        if self.friction > 0.0:
+            active = self._active_set_friction(b, lb, active, gap_tol, where, result)
+        else:
+            active = self._active_set(b, lb, active, gap_tol, where)
         result.lcp_iterations = self._last_iterations
         result.lcp_solved = True
         self.active = active
@@ -353,6 +422,111 @@ class ActiveSetStep:
             active = new
         raise ContactError(f"{sc.name} scheme, {where}: the primal-dual active set did not settle in "
                            f"contact.max_it = {self.max_it} iterations")
+
+    def _active_set_friction(self, b, lb, active, gap_tol, where, result) -> np.ndarray:
+        """The active set with Coulomb friction (module docstring): x (self.x), mu = h lambda (self._mu), the gaps
+        (self._gap) and the friction forces (self.t_force) of the settled sets; returns the normal set and fills
+        the result's friction work, tangential force and stick fraction. Collective."""
+        sc, cand, h, mu_f = self.scheme, self.pair.cand, self.h, self.friction
+        slots, rows = cand.slots, self.rows
+        v_t = self._gather3(sc.v.array_r)[:, :2].copy()  # m/s, the candidates' tangential velocity at t^k
+        # the first guess: last step's stick nodes stick, the others slip along their velocity with the
+        # last step's force
+        speed = np.linalg.norm(v_t, axis=1)
+        stick = active & (self.stick | (speed == 0.0))
+        lam_prev = self.lam_new.copy()
+        t_prev = self.t_force.copy()
+        direction = np.where(speed[:, None] > 0.0, v_t / np.where(speed > 0.0, speed, 1.0)[:, None], 0.0)
+        slip_force = np.where((active & ~stick)[:, None],
+                              np.where(np.linalg.norm(t_prev, axis=1)[:, None] > 0.0, t_prev,
+                                       -mu_f * lam_prev[:, None] * direction), 0.0)
+        history: list[tuple[np.ndarray, np.ndarray]] = []  # (x, g(x)) of the fixed point while the sets hold
+        seen: set[bytes] = set()  # the (normal, stick) sets tried: one seen again is a cycle
+        uzawa = False  # after a cycle: every contact node loaded, t <- proj(t - rho c s) (module docstring)
+        for it in range(1, self.max_it + 1):
+            self._set_fixed(active, stick)
+            mine = active[slots]
+            self.x.array[rows[mine]] = lb[slots[mine]]
+            st = stick[slots]
+            for c in range(2):  # stick: zero slip, x_t = -2 v_t^k
+                self.x.array[rows[st] - 2 + c] = -2.0 * v_t[slots[st], c]
+            b.copy(self.bf)
+            sl = (active & ~stick)[slots]
+            for c in range(2):  # slip: the friction impulse h t as a load
+                self.bf.array[rows[sl] - 2 + c] += h * slip_force[slots[sl], c]
+            self._solve(self.bf, self.x, where)
+            self.S_aij.mult(self.x, self.y)
+            self.y.axpy(-1.0, self.bf)  # h lambda (vertical) and h t (tangential, stick) on the fixed dofs
+            reaction = self._gather3(self.y.array_r).copy()
+            mu = self._mu
+            mu[:] = reaction[:, 2]
+            xc = self._gather3(self.x.array_r)
+            gap = 0.5 * h * (xc[:, 2] - lb)
+            self._gap[:] = gap
+            lam_it = np.where(active, np.maximum(mu, 0.0) / h, 0.0)
+            t_it = np.where(stick[:, None], reaction[:, :2] / h, slip_force)
+            slip = h * v_t + 0.5 * h * xc[:, :2]  # m, over the step
+            new_active = np.where(active, mu > 0.0, gap < -gap_tol)
+            q = t_it - self.c_slip[:, None] * slip
+            qn = np.linalg.norm(q, axis=1)
+            bound = mu_f * lam_it
+            if uzawa:  # the Tresca projection of the damped Alart-Curnier point, no node held
+                q = t_it - UZAWA_STEP * self.c_slip[:, None] * slip
+                qn = np.linalg.norm(q, axis=1)
+                new_stick = np.zeros_like(active)
+                new_slip_force = np.where(new_active[:, None], q * np.minimum(
+                    1.0, bound / np.where(qn > 0.0, qn, 1.0))[:, None], 0.0)
+            else:
+                new_stick = new_active & (qn <= bound)
+                new_slip_force = np.where((new_active & ~new_stick)[:, None],
+                                          bound[:, None] * q / np.where(qn > 0.0, qn, 1.0)[:, None], 0.0)
+            change = float(np.abs(new_slip_force - slip_force).max(initial=0.0))
+            settled = (np.array_equal(new_active, active) and np.array_equal(new_stick, stick)
+                       and change <= FRICTION_TOL * max(float(bound.max(initial=0.0)), 1e-300))
+            if settled:
+                self._last_iterations = it
+                self.iterations += it
+                self.t_force[:] = np.where(active[:, None], t_it, 0.0)
+                if uzawa:  # a node strictly inside its disk does not slip (to the tolerance)
+                    stick = active & (np.linalg.norm(self.t_force, axis=1) < (1.0 - 1e-6) * bound)
+                    self.uzawa_steps += 1
+                self.stick[:] = stick
+                result.friction_work = float(np.sum(self.t_force * slip))
+                result.tangential_force = np.append(self.t_force.sum(axis=0), 0.0)
+                w = self.pair_weights if self.pair_weights is not None else np.ones(cand.n)
+                area = float(w[active].sum())
+                result.stick_fraction = float(w[stick].sum()) / area if area > 0.0 else 0.0
+                return active
+            if np.array_equal(new_active, active) and np.array_equal(new_stick, stick):
+                history.append((slip_force.ravel().copy(), new_slip_force.ravel().copy()))
+                del history[:-ANDERSON_DEPTH - 1]
+                new_slip_force = _anderson(history).reshape(slip_force.shape)
+            else:
+                history.clear()
+            key = new_active.tobytes() + new_stick.tobytes()
+            moved = not (np.array_equal(new_active, active) and np.array_equal(new_stick, stick))
+            if not uzawa and moved and key in seen:  # active-set ping-pong at the stick-slip edge
+                uzawa = True
+                history.clear()
+                t_all = np.where(stick[:, None], t_it, new_slip_force)  # held nodes: their reaction, into the disk
+                tn = np.linalg.norm(t_all, axis=1)
+                new_slip_force = np.where(new_active[:, None], t_all * np.minimum(
+                    1.0, bound / np.where(tn > 0.0, tn, 1.0))[:, None], 0.0)
+                new_stick = np.zeros_like(active)
+            seen.add(key)
+            active, stick, slip_force = new_active, new_stick, new_slip_force
+        raise ContactError(f"{sc.name} scheme, {where}: Coulomb friction (contact.friction = {mu_f:g}) did not "
+                           f"settle in contact.max_it = {self.max_it} active-set iterations (last change of the slip "
+                           f"forces {change:.3e} N, {int(active.sum())} in contact, {int(stick.sum())} sticking); "
+                           "try a smaller time.dt")
+
+    def restore_contact_state(self, lam: np.ndarray, stick: list, forces: list) -> None:
+        """Start the active set where a checkpointed (or a new) run left it: contact where lam > 0, and the
+        friction state per candidate (empty lists: none)."""
+        self.active[:] = lam > 0.0
+        self.lam_new[:] = lam
+        self.stick[:] = np.asarray(stick, dtype=bool) if len(stick) else False
+        self.t_force[:] = np.asarray(forces, dtype=float).reshape(-1, 2) if len(forces) else 0.0
 
     # -- views ---------------------------------------------------------------------------------------------
     def describe(self) -> str:

@@ -43,6 +43,9 @@ class StepResult:
     plastic_work: float = 0.0  # J, the ball's over the step
     floor_plastic_work: float = 0.0  # J, the floor's over the step
     lcp_solved: bool = False  # whether an LCP was solved (it is skipped while nothing can touch)
+    friction_work: float = 0.0  # J, work of the friction forces on the ball over the step (<= 0)
+    tangential_force: np.ndarray | None = None  # N, the sum of the friction forces (x, y, 0) on the modelled part
+    stick_fraction: float = 0.0  # 1, the share of the contact area (lumped) whose nodes stick
 
 
 def delassus_responses(ksp, S, side, comm) -> tuple[np.ndarray, np.ndarray, int]:

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from ..config.scene import SCHEMA, Scene, SceneError
+from ..analysis.figure_data import figure_data  # noqa: F401  (re-exported: sweep.plots.figure_data)
 from .cases import Case, Vary, is_numeric
 from .table import present_quantities
 
@@ -133,24 +134,6 @@ def figure_names(varies: Sequence[Vary], rows: Sequence[Mapping[str, Any]]) -> l
     keys = [q[0] for q in present_quantities(columns)
             if any(_float(r[q[1]]) is not None for r in rows if r["status"] == "done")]
     return ["sweep", *(f"sweep_{k}" for k in keys)] if keys and varies else []
-
-
-def figure_data(fig) -> list[dict[str, Any]]:
-    """What a figure shows, per visible panel: its title, axis labels and scales and each labelled line's
-    (x, y) data as plotted (scaled to the axis unit)."""
-    panels = []
-    for ax in fig.axes:
-        if not ax.get_visible():
-            continue
-        lines = {}
-        for line in ax.get_lines():
-            label = line.get_label()
-            if not label.startswith("_"):
-                lines[label] = (np.asarray(line.get_xdata(), dtype=float), np.asarray(line.get_ydata(), dtype=float))
-        panels.append({"title": ax.get_title(), "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(),
-                       "xscale": ax.get_xscale(),
-                       "yscale": ax.get_yscale(), "lines": lines})
-    return panels
 
 
 def plot_sweep(out: Path, cases: Sequence[Case], varies: Sequence[Vary], rows: Sequence[Mapping[str, Any]],

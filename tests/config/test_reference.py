@@ -99,14 +99,16 @@ def _flat_keys(summary: dict) -> set[str]:
 
 # A plain elastic drop (linear step, output.xdmf at its default); the same with the stress monitor and a
 # stress field in XDMF; a j2 ball dropped twice on a j2 floor with absorbing boundaries (Newton step); the
-# quarter 3D ball (active-set step): between them every condition a run can meet without failing, being
-# interrupted or checkpointing (about 1, 1, 10 and 4 s).
+# quarter 3D ball (active-set step) and an oblique one with friction: between them every condition a run can
+# meet without failing, being interrupted or checkpointing (about 1, 1, 10, 4 and 10 s).
 RUNS = {
     "elastic": [],
     "stress": ["stress.enabled=true", 'output.fields=["von_mises"]', "output.xdmf=true"],
     "plastic_floor": ["ball.model=j2", "ball.impacts=2", "floor.model=j2", "floor.support=absorbing",
                       "output.xdmf=true"],
     "3d": ['geometry.kinematics="3d"'],  # the quarter ball, about 4 s: contact_patch.npz and the 3D keys
+    # an oblique impact with friction on the half ball, coarser (about 10 s): the friction columns and keys
+    "friction": ["ball.angle=60", "contact.friction=0.1", "mesh.size_contact=300e-6", "mesh.size_far=1.5e-3"],
 }
 
 

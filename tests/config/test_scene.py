@@ -529,3 +529,53 @@ def test_schema_keys_are_dataclass_fields():
     names = {f.name for f in dataclasses.fields(BallConfig)}
     assert {"youngs_modulus", "poisson_ratio", "lame_lambda", "lame_mu", "material_form"} <= names
     assert [f.name for f in dataclasses.fields(Scene)][:3] == ["name", "description", "gravity"]
+
+
+# ---------------------------------------------------------------- oblique impact, spin, friction (issue 18)
+
+
+@pytest.mark.parametrize(
+    ("sets", "kinematics", "symmetry"),
+    [
+        ([], "axisymmetric", None),
+        (["ball.angle=30"], "3d", "half"),
+        (["ball.spin=[0.0, 50.0, 0.0]"], "3d", "half"),
+        (["ball.spin=[0.0, 0.0, 10.0]"], "3d", "none"),
+        (["ball.angle=30", "ball.spin=[5.0, 0.0, 0.0]"], "3d", "none"),
+        (["contact.friction=0.3"], "3d", "quarter"),  # friction in a normal impact: 3D so far (the reason says)
+    ],
+)
+def test_oblique_spin_and_friction_choose_the_model(sets, kinematics, symmetry):
+    s = load_scene("scenes/coarse.toml", sets)
+    assert (s.kinematics, s.symmetry) == (kinematics, symmetry)
+
+
+def test_the_normal_and_tangential_speeds_split_the_resultant():
+    s = load_scene("scenes/coarse.toml", ["ball.angle=30", "ball.speed=4.0"])
+    assert s.impact_speed == pytest.approx(4.0 * math.cos(math.radians(30.0)), rel=1e-15)
+    assert s.tangential_speed == pytest.approx(2.0, rel=1e-15)
+    assert s.impact_speed**2 + s.tangential_speed**2 == pytest.approx(16.0, rel=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("sets", "words"),
+    [
+        (["ball.angle=90"], ["ball.angle", "90", "< 90"]),
+        (["ball.angle=-5"], ["ball.angle", "-5", ">= 0"]),
+        (["contact.friction=-0.1"], ["contact.friction", "-0.1", ">= 0"]),
+        (["contact.friction=11"], ["contact.friction", "11", "<= 10"]),
+        (["ball.spin=[1.0, 2.0]"], ["ball.spin", "3 numbers"]),
+        (['ball.spin="fast"'], ["ball.spin", "3 numbers"]),
+        (['geometry.kinematics="axisymmetric"', "ball.angle=30"], ["axisymmetric", "ball.angle = 30", "'3d'"]),
+        (['geometry.kinematics="axisymmetric"', "contact.friction=0.2"], ["axisymmetric", "contact.friction = 0.2"]),
+        (['geometry.symmetry="quarter"', "ball.angle=30"], ["quarter", "ball.angle"]),
+        (['geometry.symmetry="half"', "ball.spin=[0.0, 0.0, 3.0]"], ["half", "ball.spin"]),
+        (["ball.angle=30", "ball.impacts=2"], ["ball.impacts", "normal only"]),
+    ],
+)
+def test_oblique_keys_refuse_what_they_cannot_do(sets, words):
+    with pytest.raises(SceneError) as err:
+        load_scene("scenes/coarse.toml", sets)
+    text = str(err.value)
+    for w in words:
+        assert w in text, (w, text)

@@ -167,8 +167,8 @@ def fig_friction(run: RunData, path: Path) -> list[dict]:
     """Three panels over time: the tangential force |T| beside mu F (history's tangential_force and
     contact_force, mu = contact.friction), the stick fraction of the contact area, and the energies kinetic,
     elastic, friction work, total (total_energy: kinetic + elastic (+ potential)) and total + friction work
-    (= E0 + contact work: the ledger). Returns what it draws (`sweep.plots.figure_data`)."""
-    from ...sweep.plots import figure_data
+    (= E0 + contact work: the ledger). Returns what it draws (`analysis.figure_data`)."""
+    from ..figure_data import figure_data
 
     if not has_friction(run):
         raise ReportError("history.csv has no tangential_force (a run without friction)")
@@ -237,8 +237,8 @@ def fig_stick_slip(run: RunData, path: Path) -> list[dict]:
     """The stick (blue) and slip (red) nodes of the contact patch at several times, mirrored to the whole floor
     plane, with the stick share of the loaded area sum_stick w_i / sum_contact w_i in each title. Needs
     contact_patch.npz's per-node flags `stick` (records x candidates) and, for the peak panel, `peak_stick`.
-    Returns what it draws (`sweep.plots.figure_data`)."""
-    from ...sweep.plots import figure_data
+    Returns what it draws (`analysis.figure_data`)."""
+    from ..figure_data import figure_data
     from .view3d import mirrored
 
     patch = run.patch

@@ -1,0 +1,147 @@
+"""Coulomb friction, oblique impact and spin (issue 18) on the 3D half ball against the rigid-body impulse
+relations, which are exact in gross sliding, and the energy ledger (docs/friction.md has the numbers).
+
+Gross sliding: every contact node slips the same way through the whole contact, so the tangential impulse is mu
+times the normal one, m V_n (1 + e), with e the run's own normal restitution (Brach, Mechanical Impact Dynamics,
+ch. 4; Maw, Barber and Fawcett 1976 at large psi1):
+
+    v_x' = V_t - s mu (1 + e) V_n,   w_y' = w_y + s mu (1 + e) V_n / (k R),
+    v_c' = v_c - s (1 + 1/k) mu (1 + e) V_n,   v_c = v_x - R w_y the contact point's velocity,
+
+s = sign(v_c) and k = J / (m R^2) the model's own inertia ratio (summary.json inertia_ratio: 0.4054 for the lumped
+mass of this coarse mesh, 0.4 for a solid sphere)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from impact_fenicsx.config.scene import load_scene
+from impact_fenicsx.run.simulation import ImpactSimulation
+
+# the coarse scene on a coarser mesh: about 10 s a run on one core
+COARSE = ["mesh.size_contact=300e-6", "mesh.size_far=1.5e-3"]
+
+
+def _run(overrides):
+    scene = load_scene("scenes/coarse.toml", COARSE + overrides)
+    sim = ImpactSimulation(scene, MPI.COMM_WORLD)
+    try:
+        for _ in sim.steps():
+            pass
+        return scene, sim.summary(), dict(zip(sim.history_columns, np.array(sim.history).T, strict=True))
+    finally:
+        sim.destroy()
+
+
+def _rigid(scene, s):
+    """The gross-sliding rebound of the rigid-body relations (module docstring) for the run's e and k."""
+    R, mu = scene.ball.radius, scene.contact.friction
+    V_n, V_t, w0 = scene.impact_speed, scene.tangential_speed, scene.ball.spin[1]
+    e, k = s["restitution"], s["inertia_ratio"]
+    v_c = V_t - R * w0
+    sign = math.copysign(1.0, v_c)
+    p = mu * (1.0 + e) * V_n
+    return {"v_x": V_t - sign * p, "w_y": w0 + sign * p / (k * R), "v_c": v_c - sign * (1.0 + 1.0 / k) * p,
+            "v_z": e * V_n, "sliding_through": sign * (v_c - sign * (1.0 + 1.0 / k) * p) > 0.0}
+
+
+GROSS = {  # angle (deg), mu, spin about y (rad/s)
+    "60deg": (60.0, 0.1, 0.0),
+    "80deg-backspin": (80.0, 0.3, -50.0),
+}
+
+
+@pytest.mark.parametrize("case", [pytest.param("60deg", marks=pytest.mark.parallel), "80deg-backspin"])
+def test_gross_sliding_against_the_rigid_body_relations(case):
+    """Measured (1 rank): e_t +3.6e-5 and +2.0e-4, the spin gained +0.6 % (80 deg) and -0.52 % (60 deg) off the
+    relations with k, the contact point's rebound angle +0.16 % and -0.02 %. The rest of the spin is the
+    pressure centre moving off the pole under the tangential load and the spin (a torque x_p F_z that the point
+    contact of the rigid relations leaves out, relatively larger the smaller mu). Tolerances: e_t 1e-3 (the
+    impulse ratio is exact in gross sliding up to the CG tolerance), the spin gained and the angle 1 %."""
+    angle, mu, spin = GROSS[case]
+    scene, s, hist = _run([f"ball.angle={angle}", f"contact.friction={mu}", f"ball.spin=[0.0, {spin}, 0.0]"])
+    assert s["kinematics"] == "3d" and s["symmetry"] == "half"
+    ref = _rigid(scene, s)
+    assert ref["sliding_through"], "the case must slide all through the contact for the relations to hold"
+    v, w = s["velocity_final"], s["angular_velocity_final"]
+    assert s["restitution_tangential"] == pytest.approx(ref["v_x"] / scene.tangential_speed, rel=1e-3)
+    assert w[1] - spin == pytest.approx(ref["w_y"] - spin, rel=1e-2)
+    assert v[1] == pytest.approx(0.0, abs=1e-9) and w[0] == pytest.approx(0.0, abs=1e-6)
+    assert s["rebound_angle_contact"] == pytest.approx(math.degrees(math.atan2(ref["v_c"], ref["v_z"])), rel=1e-2)
+    assert s["rebound_angle"] == pytest.approx(math.degrees(math.atan2(v[0], v[2])), rel=1e-12)
+    # the impulse is mu times the normal impulse, against the contact point's sliding
+    normal_impulse = s["mass"] * (1.0 + s["restitution"]) * scene.impact_speed
+    assert s["tangential_impulse"] == pytest.approx(-mu * normal_impulse, rel=1e-3)
+    # psi of Maw, Barber and Fawcett: kappa v_c / (mu V_n)
+    nu = scene.ball.poisson_ratio
+    kappa = 2.0 * (1.0 - nu) / (2.0 - nu)
+    v_c = scene.tangential_speed - scene.ball.radius * spin
+    assert s["psi1"] == pytest.approx(kappa * v_c / (mu * scene.impact_speed), rel=1e-12)
+    # friction takes energy and never gives it; the ledger closes to the CG tolerance (3D: about 1e-9 E0)
+    assert s["friction_dissipation"] > 0.0
+    assert s["energy_max_rel_increase"] <= 1e-9
+    assert np.abs(hist["ledger_residual"]).max() <= 1e-8
+    assert np.all(np.diff(hist["friction_work"]) >= -1e-15 * s["energy_initial"])
+    assert hist["friction_work"][-1] == pytest.approx(s["friction_dissipation"], rel=1e-12)
+    # gross sliding: no node sticks, and the friction force is mu times the normal force up to the spread of
+    # the nodes' sliding directions (the radial micro-slip of the patch; measured 0.9987 at least)
+    assert np.all(hist["stick_fraction"] == 0.0)
+    loaded = hist["contact_force"] > 0.05 * hist["contact_force"].max()
+    ratio = hist["tangential_force"][loaded] / (mu * hist["contact_force"][loaded])
+    assert ratio.max() <= 1.0 + 1e-6 and ratio.min() >= 0.99
+    assert s["friction_uzawa_steps"] == 0
+
+
+def test_top_spin_turns_the_friction_forwards():
+    """A top spin faster than rolling (w_y R > V_t: the contact point moves backwards) makes the friction push
+    the ball forwards (e_t > 1) and brakes the spin, the signs a discrete element code gets wrong with the wrong
+    r in v + w x r. Measured against the rigid relations: e_t -0.32 %, the spin lost +9.4 %: at this small mu
+    and contact-point speed (-0.42 to -0.16 m/s) the patch's radial micro-slip spreads the sliding directions
+    (the friction force's sum down to 0.63 mu F early and late in the contact), which the relations leave out;
+    the small-strain rotation (R theta^2 / 2 = 0.5 % of the indentation) raises e by 0.2 %. Tolerances: e_t 1 %,
+    the spin 15 %."""
+    scene, s, _ = _run(["ball.angle=20", "contact.friction=0.02", "ball.spin=[0.0, 110.0, 0.0]"])
+    ref = _rigid(scene, s)
+    assert scene.tangential_speed - scene.ball.radius * 110.0 < 0.0 and ref["sliding_through"]
+    assert s["restitution_tangential"] > 1.0 and s["tangential_impulse"] > 0.0
+    assert s["angular_velocity_final"][1] < 110.0
+    assert s["restitution_tangential"] == pytest.approx(ref["v_x"] / scene.tangential_speed, rel=1e-2)
+    assert s["angular_velocity_final"][1] - 110.0 == pytest.approx(ref["w_y"] - 110.0, rel=0.15)
+    assert s["psi1"] < 0.0 and s["rebound_angle_contact"] < 0.0
+    assert s["energy_max_rel_increase"] <= 1e-9
+
+
+def test_frictionless_oblique_impact_keeps_the_tangential_velocity():
+    """mu = 0: no tangential force at all, so v_x and w stay what they were to the CG tolerance; the normal
+    rebound is the normal impact's (the tangential motion is a rigid translation in the linear theory)."""
+    scene, s, hist = _run(["ball.angle=60"])
+    assert s["restitution_tangential"] == pytest.approx(1.0, abs=1e-9)
+    assert np.abs(s["angular_velocity_final"]).max() <= 1e-6
+    assert s["psi1"] is None and s["psi2"] is None and s["tangential_impulse"] == 0.0
+    assert "tangential_force" not in hist
+    _, normal, _ = _run(["ball.speed=1.0", 'geometry.kinematics="3d"', 'geometry.symmetry="half"'])
+    assert s["restitution"] == pytest.approx(normal["restitution"], abs=1e-8)
+    assert s["contact_time"] == pytest.approx(normal["contact_time"], rel=1e-8)
+
+
+def test_the_onset_of_sliding_settles():
+    """A small angle with high friction (psi1 = 0.48): the pole sticks at first contact, the stick zone shrinks
+    and the contact point's velocity reverses (Maw et al.'s small-angle regime). Users of other codes report
+    active-set ping-pong at this onset: the step must settle every time (it finishes by the Tresca projection
+    where the stick-slip sets cycle), friction never adds energy, and the contact point leaves at about zero
+    tangential velocity (measured psi2 -0.007 at 160 um)."""
+    scene, s, hist = _run(["ball.angle=10", "contact.friction=0.3"])
+    assert s["psi1"] == pytest.approx(0.484, abs=1e-3)
+    touching = hist["contact_force"] > 0.0
+    assert hist["stick_fraction"][touching][0] > 0.5  # sticking when the contact begins
+    assert hist["stick_fraction"][touching].min() < 0.2  # and sliding where it ends
+    assert s["energy_max_rel_increase"] <= 1e-9
+    assert np.all(np.diff(hist["friction_work"]) >= -1e-15 * s["energy_initial"])
+    assert np.abs(hist["ledger_residual"]).max() <= 1e-8
+    # the friction force stays inside the Coulomb disk of the whole ball
+    assert np.all(hist["tangential_force"] <= scene.contact.friction * hist["contact_force"] * (1 + 1e-6) + 1e-9)
+    assert -0.3 < s["psi2"] < 0.3 and s["psi2"] < s["psi1"]
