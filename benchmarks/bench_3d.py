@@ -277,8 +277,8 @@ def split_table(rows: list[dict]) -> str:
                "lcp s", "steps", "CG its/solve", "solves/step", "GAMG set-up s", "t_c us", "F kN", "COR",
                "peak MB/rank", "load", "others"]
     out = []
-    for label in dict.fromkeys(r["label"] for r in rows):
-        group = [r for r in rows if r["label"] == label]
+    for label, ranks in dict.fromkeys((r["label"], r["ranks"]) for r in rows):
+        group = [r for r in rows if r["label"] == label and r["ranks"] == ranks]
         r = median_row(group)
         if "error" in r:
             out.append([label, r["ranks"], f"failed: {r['error']}"] + [None] * (len(headers) - 3))
@@ -411,6 +411,9 @@ def scaling_text(rows: list[dict]) -> str:
 #: the neighbours of one part of a 3D mesh partition (graph partitioners give 6 to 14 on 16 to 64 parts): an
 #: assumption of the projection, not a measurement
 NEIGHBOURS = {1: 0, 2: 1, 16: 6, 64: 10}
+#: seconds per message and per stage of a tree Allreduce (an assumption: 2 us, an InfiniBand-class network; the
+#: 2-rank log's zero-size MPI_Send on this shared VM is printed beside it)
+LATENCY = 2.0e-6
 #: bytes per second of one link (an assumption: 10 GB/s, a shared-memory node or a 100 Gb/s network)
 BANDWIDTH = 1.0e10
 
@@ -425,12 +428,12 @@ def projection(r1: dict, r2: dict, ranks: tuple[int, ...] = (1, 2, 16, 64), late
     2 ranks) times the neighbours of a part, plus their bytes over BANDWIDTH (the cut surface per rank shrinks
     as (2/p)^(2/3)). Per solve: the contact's replicated candidate values, 2 Allreduce of n_c doubles and one
     norm. The rest of the loop (right-hand sides, state updates: time_loop - KSPSolve at 1 rank) scales as 1/p.
-    lat defaults to the measured zero-size MPI_Send of the 2-rank log."""
+    lat defaults to LATENCY."""
     l1, l2 = r1["log"], r2["log"]
     s1, s2 = r1["summary"], r2["summary"]
     its1, its2 = s1["ksp_iterations"], s2["ksp_iterations"]
     solves = s1["linear_solves"]
-    lat = latency if latency is not None else l2["latency"].get("send", 2e-6)
+    lat = LATENCY if latency is None else latency
     coarse = event(l1, "MatSolve") / its1
     work = (event(l1, "KSPSolve") - event(l1, "MatSolve")) / its1
     red = event(l2, "KSPSolve", "reductions") / its2
@@ -475,7 +478,8 @@ def projection_text(r1: dict, r2: dict) -> list[str]:
     return [
         "Projection (benchmarks/bench_3d.py `projection`: the 1-rank log's work per CG iteration over p, the coarse "
         f"solve constant, {r['reductions_per_iteration']:.2f} reductions per CG iteration (2-rank log) at "
-        f"{r['latency'] * 1e6:.2f} us x log2 p, {r['messages_per_iteration']:.1f} halo messages per rank per "
+        f"{r['latency'] * 1e6:.2f} us (assumed; the 2-rank log's zero-size MPI_Send on this machine: "
+        f"{r2['log']['latency'].get('send', float('nan')) * 1e6:.2f} us) x log2 p, {r['messages_per_iteration']:.1f} halo messages per rank per "
         f"iteration times the neighbours {NEIGHBOURS} (assumed), {BANDWIDTH / 1e9:g} GB/s (assumed)):",
         "", table, "",
         f"The model's 2-rank time loop {two['time_loop']:.2f} s against the measured {measured2:.2f} s.",

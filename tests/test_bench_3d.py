@@ -67,7 +67,7 @@ def test_tables_and_differences():
         {"wall": 2.0}
 
 
-def _run(its, solves, loop, ksp, matsolve, reductions=0.0, messages=0.0, length=0.0, send=2e-6):
+def _run(its, solves, loop, ksp, matsolve, reductions=0.0, messages=0.0, length=0.0, send=4.5e-6):
     log = {"events": {"KSPSolve": {"time": ksp, "reductions": reductions, "messages": messages,
                                    "avg_length": length},
                       "MatSolve": {"time": matsolve}},
@@ -82,7 +82,7 @@ def test_projection_by_hand():
     r2 = _run(its=1000, solves=100, loop=6.5, ksp=5.5, matsolve=1.0, reductions=3000, messages=20000, length=1e4)
     rows = {p["ranks"]: p for p in bench.projection(r1, r2, ranks=(1, 2, 16))}
     assert rows[1]["time_loop"] == pytest.approx(12.0)  # the 1-rank loop reproduced: w + c per it, rest
-    lat, bw = 2e-6, bench.BANDWIDTH
+    lat, bw = bench.LATENCY, bench.BANDWIDTH  # the assumed network, not the log's send time
     work, coarse, red, msgs = 9.0 / 1000, 1.0 / 1000, 3.0, 10.0
     for p, nb in ((2, 1), (16, 6)):
         hops = math.log2(p)
