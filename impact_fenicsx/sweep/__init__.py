@@ -7,7 +7,8 @@
 cases.py: the product, case folder names, the resolved scene of each case and its cost (pure Python);
 engine.py: groups of K ranks, cases handed out biggest first through an MPI window, rerun and resume rules;
 table.py: DIR/sweep.csv and DIR/sweep.md from the case folders; plots.py: the scalars against the first
-varied key with Hertz or Thornton 1997 beside them.
+varied key with Hertz or Thornton 1997 beside them; oblique.py: for a sweep over ball.angle with friction, e_t,
+the spin and the rebound angles beside the rigid body, psi2(psi1) beside Maw et al. (issue 18).
 """
 
 import sys

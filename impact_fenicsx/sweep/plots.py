@@ -7,7 +7,8 @@ elastic ball, Thornton 1997 (`ThorntonImpact`, limiting pressure 1.6 Y) for a j2
 a curve through the key's range when the key is a float of the scene (each point a validated scene,
 `Scene.with_overrides`), else at the cases' values. The x axis is logarithmic where the key spans a decade
 or more, and so are the power-law quantities then (Hertz: t_c ~ v^(-1/5), F ~ v^(6/5), a, delta ~ v^(2/5)).
-Failed cases are marked with a red x on the x axis.
+Failed cases are marked with a red x on the x axis. A sweep over ball.angle with friction also gets the oblique
+impact's figures (oblique.py: e_t, spin, rebound angles beside the rigid body, psi2(psi1) beside Maw et al.).
 
 DIR/sweep.png holds every panel, DIR/sweep_<quantity>.png each one. matplotlib (Agg), rank 0 only.
 """
@@ -24,6 +25,7 @@ import numpy as np
 from ..config.scene import SCHEMA, Scene, SceneError
 from ..analysis.figure_data import figure_data  # noqa: F401  (re-exported: sweep.plots.figure_data)
 from .cases import Case, Vary, is_numeric
+from .oblique import oblique_names, plot_oblique
 from .table import present_quantities
 
 __all__ = ["LOG_SPAN", "POWER_LAWS", "figure_names", "plot_sweep", "theory", "theory_name", "uses_log_axis"]
@@ -129,11 +131,14 @@ def _log_axis(axis, set_scale) -> None:
 
 def figure_names(varies: Sequence[Vary], rows: Sequence[Mapping[str, Any]]) -> list[str]:
     """The PNG files (without .png) `plot_sweep` draws for these rows: "sweep" (every panel) and "sweep_<key>"
-    for each quantity with a finished value; [] when there is nothing to plot."""
+    for each quantity with a finished value, then for a sweep over ball.angle with friction the oblique ones
+    (oblique.py: sweep_oblique, sweep_restitution_tangential, sweep_spin, sweep_rebound_angle,
+    sweep_rebound_angle_contact, sweep_psi); [] when there is nothing to plot."""
     columns = list(rows[0]) if rows else []
     keys = [q[0] for q in present_quantities(columns)
             if any(_float(r[q[1]]) is not None for r in rows if r["status"] == "done")]
-    return ["sweep", *(f"sweep_{k}" for k in keys)] if keys and varies else []
+    names = ["sweep", *(f"sweep_{k}" for k in keys)] if keys and varies else []
+    return names + oblique_names(varies, rows)
 
 
 def plot_sweep(out: Path, cases: Sequence[Case], varies: Sequence[Vary], rows: Sequence[Mapping[str, Any]],
@@ -151,6 +156,10 @@ def plot_sweep(out: Path, cases: Sequence[Case], varies: Sequence[Vary], rows: S
     wanted = [n for n in names if only is None or n in only]
     if not wanted:
         return []
+    oblique = plot_oblique(out, cases, varies, rows, only=wanted, shown=shown)
+    wanted = [n for n in wanted if n not in oblique_names(varies, rows)]
+    if not wanted:
+        return oblique
     first = varies[0]
     quantities = [q for q in present_quantities(list(rows[0])) if f"sweep_{q[0]}" in names]
     numeric = is_numeric(first.values)
@@ -227,7 +236,7 @@ def plot_sweep(out: Path, cases: Sequence[Case], varies: Sequence[Vary], rows: S
         plt.close(fig)
         written.append(path)
     if "sweep" not in wanted:
-        return written
+        return written + oblique
     ncols = min(3, len(quantities))
     nrows = math.ceil(len(quantities) / ncols)
     # fixed margins instead of tight_layout, which draws the figure once more to measure it
@@ -247,4 +256,4 @@ def plot_sweep(out: Path, cases: Sequence[Case], varies: Sequence[Vary], rows: S
         shown[path.name] = figure_data(fig)
     plt.close(fig)
     written.insert(0, path)
-    return written
+    return written + oblique

@@ -2,7 +2,8 @@
 
 One row per case, in the order of the product (the first --vary varies slowest), with the columns of issue 12:
 each varied key as given (`ball.speed`), `case` (its folder), `status`, `wall_time` (s), every scalar of the
-case's summary.json under its summary.json name, and `error` (the case's error.txt, for a failed case).
+case's summary.json under its summary.json name (and the rebound's vectors, VECTORS, as "[x, y, z]"), and `error`
+(the case's error.txt, for a failed case).
 
 A case's status is read from its folder: `done` (summary.json), `failed` (error.txt), `interrupted` (a
 checkpoint and neither of those) or `pending` (nothing yet); a sweep that is running passes the cases it has
@@ -27,8 +28,8 @@ from typing import Any
 from ..files import atomic_write_text, write_json
 from .cases import Case, Vary
 
-__all__ = ["CASE_RECORD", "QUANTITIES", "STATUSES", "collect_rows", "present_quantities", "read_case", "read_table",
-           "write_case_record", "write_tables"]
+__all__ = ["CASE_RECORD", "QUANTITIES", "STATUSES", "VECTORS", "collect_rows", "present_quantities", "read_case",
+           "read_table", "write_case_record", "write_tables"]
 
 STATUSES = ("done", "failed", "interrupted", "running", "pending")
 #: The engine's record of a case's last attempt in its folder: status, wall time, ranks, error.
@@ -93,9 +94,16 @@ def write_case_record(folder: Path, status: str, wall_time: float, ranks: int, e
                                             "error": error})
 
 
+#: The vectors of a summary.json that are columns too (sweep.csv writes them as "[vx, vy, vz]"): the oblique
+#: impact's rebound and spin (issue 18), which the sweep's oblique plots read (sweep/oblique.py).
+VECTORS = ("velocity_final", "angular_velocity_final")
+
+
 def _scalars(summary: Mapping[str, Any]) -> dict[str, Any]:
-    """The top-level scalars of a summary.json (numbers, strings, booleans, null), in its order."""
-    return {k: v for k, v in summary.items() if v is None or isinstance(v, int | float | str | bool)}
+    """The top-level scalars of a summary.json (numbers, strings, booleans, null) and its VECTORS (lists of
+    numbers), in its order."""
+    return {k: v for k, v in summary.items() if v is None or isinstance(v, int | float | str | bool)
+            or (k in VECTORS and isinstance(v, list) and all(isinstance(c, int | float) for c in v))}
 
 
 def collect_rows(cases: Sequence[Case], varies: Sequence[Vary], out: Path,

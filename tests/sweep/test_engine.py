@@ -21,7 +21,7 @@ from conftest import REPO, clean_env, run_python, summary_differences
 
 from impact_fenicsx.sweep.cases import build_cases, parse_vary
 from impact_fenicsx.sweep.engine import plan_actions, resume_command
-from impact_fenicsx.sweep.table import write_case_record
+from impact_fenicsx.sweep.table import VECTORS, write_case_record
 
 COARSE = str(REPO / "scenes" / "coarse.toml")
 # columns that are measurements of the machine, not results
@@ -62,8 +62,9 @@ def test_product_of_two_keys(tmp_path):
     for row in rows:
         folder = out / row["case"]
         summary = json.loads((folder / "summary.json").read_text())
-        scalars = [k for k, v in summary.items() if v is None or isinstance(v, int | float | str | bool)]
-        assert header[5:-1] == [k for k in scalars if k != "wall_time"]  # every scalar, under its name
+        scalars = [k for k, v in summary.items() if v is None or isinstance(v, int | float | str | bool)
+                   or k in VECTORS]
+        assert header[5:-1] == [k for k in scalars if k != "wall_time"]  # every scalar (and VECTORS), by name
         assert row["status"] == "done" and row["error"] == ""
         assert float(row["wall_time"]) == summary["wall_time"]
         assert float(row["contact_time"]) == summary["contact_time"]
