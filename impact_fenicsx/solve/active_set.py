@@ -48,7 +48,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_RTOL_3D = 1e-8  # the CG tolerance relative to the step's right-hand side, unless solver.rtol is given
 FRICTION_TOL = 1e-8  # the friction fixed point's change of the slip forces, relative to the largest mu lambda
-UZAWA_STEP = 0.5  # rho of the Tresca projection t <- proj(t - rho c s) after a stick-slip cycle
+UZAWA_STEP = 0.5  # the first rho of the Tresca projection t <- proj(t - rho c s) after a stick-slip cycle
 ANDERSON_DEPTH = 5  # the slip forces' fixed point is accelerated over this many past iterates (Anderson 1965)
 
 
@@ -443,6 +443,7 @@ class ActiveSetStep:
         history: list[tuple[np.ndarray, np.ndarray]] = []  # (x, g(x)) of the fixed point while the sets hold
         seen: set[bytes] = set()  # the (normal, stick) sets tried: one seen again is a cycle
         uzawa = False  # after a cycle: every contact node loaded, t <- proj(t - rho c s) (module docstring)
+        rho, previous, stalls = UZAWA_STEP, np.inf, 0  # the projection's step, its last change, non-decreases
         for it in range(1, self.max_it + 1):
             self._set_fixed(active, stick)
             mine = active[slots]
@@ -471,7 +472,7 @@ class ActiveSetStep:
             qn = np.linalg.norm(q, axis=1)
             bound = mu_f * lam_it
             if uzawa:  # the Tresca projection of the damped Alart-Curnier point, no node held
-                q = t_it - UZAWA_STEP * self.c_slip[:, None] * slip
+                q = t_it - rho * self.c_slip[:, None] * slip
                 qn = np.linalg.norm(q, axis=1)
                 new_stick = np.zeros_like(active)
                 new_slip_force = np.where(new_active[:, None], q * np.minimum(
@@ -481,6 +482,9 @@ class ActiveSetStep:
                 new_slip_force = np.where((new_active & ~new_stick)[:, None],
                                           bound[:, None] * q / np.where(qn > 0.0, qn, 1.0)[:, None], 0.0)
             change = float(np.abs(new_slip_force - slip_force).max(initial=0.0))
+            log.debug("friction it %d%s: %d -> %d active, %d -> %d stick, change %.3e of %.3e", it,
+                      " (projection)" if uzawa else "", active.sum(), new_active.sum(), stick.sum(),
+                      new_stick.sum(), change, float(bound.max(initial=0.0)))
             settled = (np.array_equal(new_active, active) and np.array_equal(new_stick, stick)
                        and change <= FRICTION_TOL * max(float(bound.max(initial=0.0)), 1e-300))
             if settled:
@@ -497,6 +501,13 @@ class ActiveSetStep:
                 area = float(w[active].sum())
                 result.stick_fraction = float(w[stick].sum()) / area if area > 0.0 else 0.0
                 return active
+            if uzawa:  # a step too long for the nodes' coupling oscillates (I - rho c C has an eigenvalue
+                # below -1): where the change stops falling, a quarter of the step, the history restarted
+                stalls = stalls + 1 if change >= previous else 0
+                previous = change
+                if stalls >= 2:
+                    rho, stalls, previous = rho / 4.0, 0, np.inf
+                    history.clear()
             if np.array_equal(new_active, active) and np.array_equal(new_stick, stick):
                 history.append((slip_force.ravel().copy(), new_slip_force.ravel().copy()))
                 del history[:-ANDERSON_DEPTH - 1]
