@@ -121,7 +121,10 @@ FILES = (
           "`steps`) per Hertz contact time while the ball touches, every one a history.csv row, the nodal "
           "contact forces `forces` (N, times x candidates, modelled part) and `contact_force` (N, the whole "
           "ball's: copies x their sum); and `peak_time`, `peak_step`, `peak_contact_force`, `peak_forces` of the "
-          "step of the peak force", "3d"),
+          "step of the peak force. With friction (contact.friction > 0 only; a frictionless run has none of these "
+          "keys) also, at the same records, `stick` (bool, times x candidates: the node sticks) and "
+          "`tangential_forces` (N, times x candidates x 2: the friction force t_x, t_y on the modelled part), and "
+          "`peak_stick`, `peak_tangential_forces` of the peak's step, for the report's stick/slip map", "3d"),
     Entry("stress_history.csv", "", "the stress monitor's samples: peak max shear and von Mises stress with "
           "their positions, yield volumes, the Perzyna rate (docs/stress.md)", "stress"),
     Entry("stress_recovery_comparison.csv", "", "the three stress recoveries side by side at the snapshot "

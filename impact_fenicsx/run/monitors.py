@@ -613,8 +613,8 @@ class PlasticityMonitor:
 
 #: Records of the contact patch per Hertz contact time (`ContactPatchMonitor`): 20-40 over a contact.
 PATCH_RECORDS_PER_CONTACT = 30
-#: Version of `ContactPatchMonitor.state()`.
-PATCH_STATE_VERSION = 1
+#: Version of `ContactPatchMonitor.state()` (2: the friction state, stick flags and tangential forces).
+PATCH_STATE_VERSION = 2
 
 
 class ContactPatchMonitor:
@@ -622,8 +622,11 @@ class ContactPatchMonitor:
     nodal contact forces F_i (N, of the modelled part, candidate order) at a cadence of about
     `PATCH_RECORDS_PER_CONTACT` records per Hertz contact time while the ball touches (a multiple of the
     history cadence, so that every record is a history.csv row), and at the step of the peak force; written as
-    contact_patch.npz for the report's pressure map p_i = F_i / w_i. Collective on sim.comm (the forces are
-    identical on all ranks; rank 0 writes); reads the StepReports, changes nothing.
+    contact_patch.npz for the report's pressure map p_i = F_i / w_i. With friction (contact.friction > 0) also the
+    candidates' stick flags and friction forces t_i (N, x and y, modelled part) of the same steps, from the
+    StepReport (the step's settled active set: stick where |t_i| < mu F_i holds the node), for the report's
+    stick/slip map; a frictionless run writes none of these. Collective on sim.comm (the forces are identical
+    on all ranks; rank 0 writes); reads the StepReports, changes nothing.
     """
 
     def __init__(self, sim, out: Path):
@@ -641,6 +644,10 @@ class ContactPatchMonitor:
         self.times: list[float] = []
         self.forces: list[npt.NDArray[np.float64]] = []
         self.peak = (0.0, 0.0, 0, np.zeros(cand.n))  # (whole-ball force N, time s, step, nodal forces N)
+        self.friction = bool(sim.friction)
+        self.stick: list[npt.NDArray[np.bool_]] = []  # per record, candidate order (friction only)
+        self.tangential: list[npt.NDArray[np.float64]] = []  # N, per record (n, 2) (friction only)
+        self.peak_friction = (np.zeros(cand.n, dtype=bool), np.zeros((cand.n, 2)))  # (stick, t_i N) at the peak
 
     def observe(self, rep) -> None:
         """Record the nodal forces when due and keep those of the peak force. Collective (no communication)."""
@@ -648,19 +655,33 @@ class ContactPatchMonitor:
             return
         if rep.contact_force > self.peak[0]:
             self.peak = (float(rep.contact_force), float(rep.time), int(rep.step), np.array(rep.forces, dtype=float))
+            if self.friction:
+                self.peak_friction = self._friction_of(rep)
         if rep.step % self.every == 0:
             self.steps.append(int(rep.step))
             self.times.append(float(rep.time))
             self.forces.append(np.array(rep.forces, dtype=float))
+            if self.friction:
+                stick, tangential = self._friction_of(rep)
+                self.stick.append(stick)
+                self.tangential.append(tangential)
+
+    def _friction_of(self, rep) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.float64]]:
+        """Copies of the step's stick flags and friction forces (n, 2) N."""
+        return (np.array(rep.stick, dtype=bool).reshape(self.x.shape),
+                np.array(rep.tangential_forces, dtype=float).reshape(self.x.size, 2))
 
     def state(self) -> dict:
         """For a checkpoint: plain data, the same on every rank (rank 0's broadcast). Collective; changes
         nothing."""
-        steps, times, forces, peak = self.comm.bcast(
-            (self.steps, self.times, self.forces, self.peak) if self.comm.rank == 0 else None, root=0)
+        steps, times, forces, peak, stick, tangential, peak_friction = self.comm.bcast(
+            (self.steps, self.times, self.forces, self.peak, self.stick, self.tangential, self.peak_friction)
+            if self.comm.rank == 0 else None, root=0)
         return {"version": PATCH_STATE_VERSION, "n": int(self.x.size), "every": self.every,
-                "steps": list(steps), "times": list(times), "forces": list(forces),
-                "peak": (peak[0], peak[1], peak[2]), "peak_forces": peak[3]}
+                "friction": self.friction, "steps": list(steps), "times": list(times), "forces": list(forces),
+                "peak": (peak[0], peak[1], peak[2]), "peak_forces": peak[3], "stick": list(stick),
+                "tangential_forces": list(tangential), "peak_stick": peak_friction[0],
+                "peak_tangential_forces": peak_friction[1]}
 
     def close_files(self) -> None:
         """Nothing open between records (kept for the runner's uniform checkpoint)."""
@@ -675,24 +696,36 @@ class ContactPatchMonitor:
             try:
                 if not isinstance(state, dict) or state.get("version") != PATCH_STATE_VERSION:
                     problem = "the checkpoint holds no contact patch state of this version"
-                elif state["n"] != self.x.size or state["every"] != self.every:
+                elif (state["n"] != self.x.size or state["every"] != self.every
+                      or bool(state["friction"]) != self.friction):
                     problem = (f"the contact patch state has {state['n']} candidates every {state['every']} "
-                               f"steps, this run {self.x.size} every {self.every}")
+                               f"steps (friction {bool(state['friction'])}), this run {self.x.size} every "
+                               f"{self.every} (friction {self.friction})")
                 else:
+                    n = self.x.size
                     forces = [np.asarray(f, dtype=float) for f in state["forces"]]
                     peak_forces = np.asarray(state["peak_forces"], dtype=float)
-                    if any(f.shape != self.x.shape for f in forces) or peak_forces.shape != self.x.shape:
+                    stick = [np.asarray(a, dtype=bool) for a in state["stick"]]
+                    tangential = [np.asarray(a, dtype=float) for a in state["tangential_forces"]]
+                    peak_friction = (np.asarray(state["peak_stick"], dtype=bool),
+                                     np.asarray(state["peak_tangential_forces"], dtype=float))
+                    expected = len(forces) if self.friction else 0
+                    if (any(f.shape != self.x.shape for f in forces) or peak_forces.shape != self.x.shape
+                            or len(stick) != expected or len(tangential) != expected
+                            or any(a.shape != (n,) for a in stick) or any(a.shape != (n, 2) for a in tangential)
+                            or peak_friction[0].shape != (n,) or peak_friction[1].shape != (n, 2)):
                         problem = "the contact patch state's forces do not fit this run's candidates"
                     else:
                         f, t, k = state["peak"]
                         shared = ([int(s) for s in state["steps"]], [float(s) for s in state["times"]], forces,
-                                  (float(f), float(t), int(k), peak_forces))
+                                  (float(f), float(t), int(k), peak_forces), stick, tangential, peak_friction)
             except (KeyError, TypeError, ValueError) as exc:
                 problem = f"its state is malformed ({type(exc).__name__}: {exc})"
         problem, shared = self.comm.bcast((problem, shared), root=0)
         if problem is not None:
             raise CheckpointError(f"cannot resume the contact patch monitor: {problem}")
         self.steps, self.times, self.forces, self.peak = list(shared[0]), list(shared[1]), list(shared[2]), shared[3]
+        self.stick, self.tangential, self.peak_friction = list(shared[4]), list(shared[5]), shared[6]
 
     def finish(self) -> dict:
         """Write contact_patch.npz (rank 0); returns nothing for the summary. Collective."""
@@ -704,13 +737,18 @@ class ContactPatchMonitor:
         n = self.x.size
         forces = np.array(self.forces, dtype=float).reshape(-1, n)
         f_peak, t_peak, k_peak, peak_forces = self.peak
+        friction = {}
+        if self.friction:
+            friction = {"stick": np.array(self.stick, dtype=bool).reshape(-1, n),
+                        "tangential_forces": np.array(self.tangential, dtype=float).reshape(-1, n, 2),
+                        "peak_stick": self.peak_friction[0], "peak_tangential_forces": self.peak_friction[1]}
         np.savez_compressed(
             self.out / "contact_patch.npz", x=self.x, y=self.y, z=self.z, weights=self.weights,
             copies=np.array(self.copies), symmetry=np.array(self.symmetry),
             radius=np.array(self.sim.scene.ball.radius), every=np.array(self.every),
             steps=np.array(self.steps, dtype=np.int64), times=np.array(self.times, dtype=float), forces=forces,
             contact_force=self.copies * forces.sum(axis=1), peak_time=np.array(t_peak), peak_step=np.array(k_peak),
-            peak_contact_force=np.array(f_peak), peak_forces=peak_forces)
+            peak_contact_force=np.array(f_peak), peak_forces=peak_forces, **friction)
 
     def destroy(self) -> None:
         """Nothing to free (kept for the runner's uniform clean-up)."""

@@ -65,6 +65,11 @@ class StepReport:
     forces: np.ndarray  # N, nodal contact forces in candidate order (a view: copy to keep)
     gaps: np.ndarray  # m, gaps in candidate order (a view)
     energies: dict | None = None  # J, the ledger's terms, at history rows only
+    # friction (3D, contact.friction > 0; None otherwise): per candidate whether it sticks (bool) and its
+    # friction force on the ball (N, (n, 2): x, y, of the modelled part), as the step's active set settled them
+    # (views: copy to keep)
+    stick: np.ndarray | None = None
+    tangential_forces: np.ndarray | None = None
 
 
 @dataclass
@@ -109,6 +114,7 @@ class LoopState:
     tangential_impulse: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
     stick: list = field(default_factory=list)
     friction_forces: list = field(default_factory=list)
+    friction_uzawa_steps: int = 0  # the steps so far whose friction needed the Tresca projection (summary)
 
 
 class _OutsideNodes:
@@ -307,6 +313,8 @@ class ImpactSimulation:
         phi0_pole = pair.phi0[0]  # candidate 0 is the south pole, on the axis
         if self.kinematics == "3d":
             self.solver.restore_contact_state(st.lam, st.stick, st.friction_forces)
+            if self.friction:
+                self.solver.uzawa_steps = st.friction_uzawa_steps
         images = mirror_images(self.symmetry)
         while True:
             t_step = time.perf_counter()
@@ -354,6 +362,7 @@ class ImpactSimulation:
                     tangential = 0.0
                 st.stick = self.solver.stick.tolist() if active.size else []
                 st.friction_forces = self.solver.t_force.tolist() if active.size else []
+                st.friction_uzawa_steps = int(self.solver.uzawa_steps)
             force = float(lam_new @ self.force_weights)
             if active.size and self.kinematics == "3d":
                 st.had_contact = True
@@ -454,7 +463,8 @@ class ImpactSimulation:
                         f"contact.energy_tolerance = {tol_e:g}. Likely cure: a smaller time.dt, or "
                         "contact.scheme = 'redistributed'")
             self.timers.add("time_loop", time.perf_counter() - t_step)
-            yield StepReport(k, t, force, int(active.size), radius, separated, forces, st.g, energies)
+            yield StepReport(k, t, force, int(active.size), radius, separated, forces, st.g, energies,
+                             *((self.solver.stick, self.solver.t_force) if self.friction else (None, None)))
 
     def _relaunch(self) -> None:
         """Send the ball back at ball.speed for the next impact on the same spot, keeping its deformation,

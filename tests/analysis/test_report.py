@@ -20,7 +20,7 @@ BASE = ["energy", "energy_partition", "force", "hysteresis"]
 PLASTIC = ["plastic_zone", "residual"]
 STRESS = ["wave", "pressure", "pressure_rt", "max_shear", "contours", "perzyna"]
 THREE_D = ["patch", "stress_3d"]  # a 3D run: the contact patch and the 3D stress view, no axisymmetric stress
-FRICTION = ["friction", "stick_slip"]  # a run with friction; the map only where contact_patch.npz has stick flags
+FRICTION = ["friction", "stick_slip"]  # a run with friction (contact_patch.npz then holds the stick flags)
 ELASTIC_PNGS = [report.FIGURES[k][0] for k in BASE + STRESS]  # the coarse elastic run with stresses
 J2_PNGS = [report.FIGURES[k][0] for k in BASE + PLASTIC]
 BLOCK_PNGS = [report.FIGURES[k][0] for k in BASE]
@@ -557,14 +557,15 @@ def test_friction_figure_draws_the_history(friction_run, tmp_path):
     """fig_friction's lines are history.csv's columns (read with the csv module): |T| and mu F with mu of
     scene.toml's contact.friction, the stick fraction and the energies. In gross sliding every contact node
     slips, so |T| = mu F where loaded (measured: 0.99898 .. 1.0000000010 of mu F over the 204 loaded rows; the
-    low end is the first step's) and nothing sticks."""
+    low end is the first step's) and nothing sticks: the stick/slip map shows every loaded node slipping."""
     import tomllib
 
     md = (friction_run / "report.md").read_text()
     name = report.FIGURES["friction"][0]
     assert _non_blank(friction_run / name) and f"]({name})" in md
-    assert not (friction_run / report.FIGURES["stick_slip"][0]).exists()  # no per-node stick flags recorded
-    assert "holds no per-node stick flags" in md
+    assert (friction_run / report.FIGURES["stick_slip"][0]).exists() and "holds no per-node stick flags" not in md
+    patch = np.load(friction_run / "contact_patch.npz")
+    assert not patch["stick"].any() and not patch["peak_stick"].any()
     mu = tomllib.loads((friction_run / "scene.toml").read_text())["contact"]["friction"]
     assert mu == 0.1
     h = {k: np.asarray(v) for k, v in _history(friction_run / "history.csv").items()}
@@ -664,24 +665,44 @@ def test_maw_psi2_curve():
     assert report.maw_psi2(-1.0, 0.3) is None and report.maw_psi2(3.0, 0.23) is None
 
 
+@pytest.fixture(scope="module")
+def partial_slip_run(tmp_path_factory):
+    """The coarse ball at 20 degrees with mu = 0.3 (psi1 = 0.98: Maw's partial slip, a stick zone that grows and
+    shrinks) on the 3D half model at 300 um with the report (about 22 s), run as `run.py`."""
+    out = tmp_path_factory.mktemp("report_partial_slip") / "a20"
+    proc = run_python(["run.py", "scenes/coarse.toml", "--out", str(out), "--set", "ball.angle=20", "--set",
+                       "contact.friction=0.3", "--set", "mesh.size_contact=300e-6", "--set", "mesh.size_far=1.5e-3",
+                       "--set", "output.report=true", "--force", "-q"], timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
 @pytest.mark.subprocess
-def test_stick_slip_map_of_recorded_flags(friction_run, tmp_path):
-    """With per-node flags in contact_patch.npz (`stick` records x candidates, `peak_stick`; here made up:
-    the loaded nodes within half the loaded radius stick) the report draws the map: each panel's stick and
-    slip points are the flagged candidates mirrored to the whole plane (the half model: a node off y = 0
-    twice), and the map is listed in report.md."""
-    folder = tmp_path / "copy"
-    shutil.copytree(friction_run, folder)
+def test_stick_slip_map_of_recorded_flags(partial_slip_run, tmp_path):
+    """contact_patch.npz's per-node flags of a partial-slip run (`stick` records x candidates, `peak_stick`,
+    and the friction forces `tangential_forces`) against history.csv: each record's stick share of the loaded
+    area is the row's stick_fraction and copies x sum t_x its tangential force (measured: equal, and 4e-16 of
+    the largest), every t_i inside its Coulomb disk, only loaded nodes stick; the map's stick and slip points
+    are the flagged candidates mirrored to the whole plane (the half model: a node off y = 0 twice), some
+    sticking and some slipping at the peak (measured 11 of 13 loaded nodes stick), and report.md lists it."""
+    folder = partial_slip_run
     patch = dict(np.load(folder / "contact_patch.npz"))
-    r = np.hypot(patch["x"], patch["y"])
-
-    def flags(forces):
-        loaded = forces > 0
-        return loaded & (r < 0.5 * r[loaded].max()) if loaded.any() else loaded
-
-    patch["stick"] = np.array([flags(f) for f in patch["forces"]])
-    patch["peak_stick"] = flags(patch["peak_forces"])
-    np.savez(folder / "contact_patch.npz", **patch)
+    h = {k: np.asarray(v) for k, v in _history(folder / "history.csv").items()}
+    w, mu = patch["weights"], 0.3
+    n = w.size
+    assert patch["stick"].shape == patch["forces"].shape
+    assert patch["tangential_forces"].shape == (*patch["forces"].shape, 2)
+    records = zip(patch["times"], patch["forces"], patch["stick"], patch["tangential_forces"], strict=True)
+    for t, f, stick, tf in records:
+        row = np.flatnonzero(h["time"] == t)
+        assert row.size == 1, t
+        assert not np.any(stick & (f <= 0)) and np.all(tf[f <= 0] == 0.0)
+        assert np.all(np.linalg.norm(tf, axis=1) <= mu * f * (1 + 1e-6))
+        assert w[stick].sum() / w[f > 0].sum() == pytest.approx(h["stick_fraction"][row[0]], rel=1e-12, abs=1e-15)
+        assert abs(int(patch["copies"]) * tf[:, 0].sum()) == pytest.approx(h["tangential_force"][row[0]], rel=1e-9,
+                                                                          abs=1e-12 * h["tangential_force"].max())
+    loaded = patch["peak_forces"] > 0
+    assert 0 < patch["peak_stick"].sum() < loaded.sum() and patch["peak_stick"].shape == (n,)
     run = report.RunData(folder)
     data = report.fig_stick_slip(run, tmp_path / "map.png")
     assert _non_blank(tmp_path / "map.png")
@@ -698,6 +719,6 @@ def test_stick_slip_map_of_recorded_flags(friction_run, tmp_path):
         assert panel["lines"]["slip"][0].size == copies[slip].sum()
         share = patch["weights"][stick].sum() / patch["weights"][forces > 0].sum()
         assert f"stick {share:.2f} of the area" in panel["title"]
-    report.build(folder)
     md = (folder / "report.md").read_text()
     assert f"]({report.FIGURES['stick_slip'][0]})" in md and "holds no per-node stick flags" not in md
+    assert _non_blank(folder / report.FIGURES["stick_slip"][0])

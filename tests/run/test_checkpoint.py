@@ -263,3 +263,98 @@ def test_a_file_bad_for_one_rank_only_ends_every_rank(copy, monkeypatch):
     prefix = f"rank {COMM.size - 1}: " if COMM.size > 1 and COMM.rank != COMM.size - 1 else ""
     with pytest.raises(CheckpointError, match=rf"^{prefix}cannot resume: .*monitors\.npz is missing$"):
         _resume(copy)
+
+
+# ------------------------------------------------------------- a resumed oblique frictional run (issue 18)
+#: The coarse scene's ball on the 3D half model at 300 um (216 steps of 0.216 us, in contact from step 1 to 204,
+#: the peak force at step 103), with output.checkpoint_every placing the run's last checkpoint in mid-contact.
+OBLIQUE = {  # case: (overrides, checkpoint_every)
+    # partial slip (psi1 = 1.0): the checkpoint at step 110, just after the peak, 0.77 of the area sticking;
+    # after it the stick zone shrinks to nothing and three steps need the Tresca projection (stick-slip cycles)
+    "partial-slip": (["ball.angle=20", "contact.friction=0.3"], 110),
+}
+FRICTION_KEYS = ("restitution", "restitution_tangential", "angular_velocity_final", "psi2", "friction_dissipation",
+                 "tangential_impulse", "contact_time", "max_contact_force", "energy_max_rel_increase")
+#: history.csv's columns that count iterations (they follow the CG's first guess) or are round-off (the ledger)
+ITERATION_COLUMNS = ("lcp_iterations", "ksp_iterations", "ledger_residual")
+
+
+def _csv(path) -> tuple[list[str], np.ndarray]:
+    import csv
+
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], np.array([[float(v) for v in r] for r in rows[1:]])
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("case", list(OBLIQUE))
+def test_a_resumed_oblique_frictional_run_equals_the_uninterrupted_one(case, shared_tmp_path):
+    """The run once, uninterrupted, writing a checkpoint every N steps (the last one, in mid-contact, stays in
+    the folder); a copy resumed from it (run.py --resume) writes the same summary, history.csv and contact
+    patch (the stick flags and friction forces included).
+
+    Everything before the checkpoint comes back bitwise (history rows, the patch's records). After it the 3D
+    step continues within its solvers' tolerances, not bitwise: the CG's first guess (the extrapolated
+    increment) is not saved, so each CG stops at another point within its rtol 1e-8, and the friction fixed
+    point, which stops at a change of the slip forces of FRICTION_TOL = 1e-8 of the largest mu lambda, at
+    another iterate. Measured (1 rank; checkpoint at 110, and at 60 and 150 as well): the summary keys 1.6e-11
+    (restitution) to 8.2e-10 (psi2, a difference v_x - R w_y over mu V_n; 3.3e-9 from step 150), the history's
+    forces, energies and gaps at most 4.0e-9 (tangential force; 4.5e-9 from step 150) of their largest value;
+    the stick fraction, the contact nodes and friction_uzawa_steps equal. The bounds, 1e-7 relative, leave 20
+    times that; a friction state lost on resume (tangential_impulse, or friction_uzawa_steps, which was 1
+    instead of 3 before it went into LoopState) fails them. The state the active set starts from (the stick
+    flags and friction forces) changes only the iterations, the step's solution being unique: the first step
+    after the resume takes the uninterrupted run's active-set iterations with it (4 at step 111) and 29 without
+    it, and one more step then needs the Tresca projection (measured), both checked here. The iteration counts
+    later in the contact follow the CG's guess (they differ at the stick-slip edge, from step 166 on)."""
+    from impact_fenicsx.config.scene import load_scene
+    from impact_fenicsx.run.runner import run_scene
+
+    overrides, every = OBLIQUE[case]
+    full = shared_tmp_path / "full"
+    scene = load_scene(REPO / "scenes" / "coarse.toml", ["mesh.size_contact=300e-6", "mesh.size_far=1.5e-3",
+                                                         *overrides, f"output.checkpoint_every={every}",
+                                                         "output.xdmf=false"])
+    a = run_scene(scene, full, force=True, quiet=True)
+    copy = shared_tmp_path / "resumed"
+    if COMM.rank == 0:
+        shutil.copytree(full, copy)
+        for name in ("summary.json", "history.csv", "contact_patch.npz"):
+            (copy / name).unlink()
+    COMM.Barrier()
+    k = json.loads((copy / "checkpoint" / "meta.json").read_text())["state"]["k"]
+    assert k == every * (a["nsteps"] // every) and 1 < k < 204  # the last checkpoint, in mid-contact
+    b = run_scene(load_scene(copy / "scene.toml"), copy, quiet=True, resume=True)
+    assert b["resumed"] is True and b["nsteps"] == a["nsteps"]
+    assert b["friction_uzawa_steps"] == a["friction_uzawa_steps"]
+    for key in FRICTION_KEYS:
+        va, vb = np.atleast_1d(np.asarray(a[key], dtype=float)), np.atleast_1d(np.asarray(b[key], dtype=float))
+        assert np.abs(vb - va).max() <= 1e-7 * np.abs(va).max(), (key, va, vb)
+    names, ha = _csv(full / "history.csv")
+    names_b, hb = _csv(copy / "history.csv")
+    assert names == names_b and ha.shape == hb.shape
+    step = np.rint(ha[:, 0] / a["dt"]).astype(int)
+    before = step <= k
+    assert np.array_equal(ha[before], hb[before])  # the rows before the checkpoint: from the checkpoint, bitwise
+    col = {n: i for i, n in enumerate(names)}
+    first = np.flatnonzero(step == k + 1)[0]
+    assert hb[first, col["lcp_iterations"]] == ha[first, col["lcp_iterations"]]  # warm-started alike
+    for name in ("contact_nodes", "stick_fraction"):
+        np.testing.assert_array_equal(hb[:, col[name]], ha[:, col[name]], err_msg=name)
+    for name, i in col.items():
+        if name not in ITERATION_COLUMNS:
+            scale = np.abs(ha[:, i]).max()
+            assert np.abs(hb[:, i] - ha[:, i]).max() <= 1e-7 * scale, name
+    # the contact patch: the records before the checkpoint bitwise (the monitor's state, stick flags and friction
+    # forces included, came back through monitors.json/npz), those after it within the same bound
+    pa, pb = np.load(full / "contact_patch.npz"), np.load(copy / "contact_patch.npz")
+    assert sorted(pa.files) == sorted(pb.files) and {"stick", "tangential_forces", "peak_stick"} <= set(pa.files)
+    rec = pa["steps"] <= k
+    assert 0 < rec.sum() < rec.size
+    for key in ("steps", "times", "peak_step", "peak_forces", "peak_stick", "peak_tangential_forces"):
+        assert np.array_equal(pa[key], pb[key]), key  # the peak (step 103) is before the checkpoint
+    np.testing.assert_array_equal(pb["stick"], pa["stick"])
+    for key in ("forces", "tangential_forces"):
+        assert np.array_equal(pa[key][rec], pb[key][rec]), key
+        assert np.abs(pb[key] - pa[key]).max() <= 1e-7 * np.abs(pa[key]).max(), key

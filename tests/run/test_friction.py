@@ -13,10 +13,12 @@ mass of this coarse mesh, 0.4 for a solid sphere)."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
 import pytest
+from conftest import run_python
 from mpi4py import MPI
 
 from impact_fenicsx.config.scene import load_scene
@@ -145,3 +147,48 @@ def test_the_onset_of_sliding_settles():
     # the friction force stays inside the Coulomb disk of the whole ball
     assert np.all(hist["tangential_force"] <= scene.contact.friction * hist["contact_force"] * (1 + 1e-6) + 1e-9)
     assert -0.3 < s["psi2"] < 0.3 and s["psi2"] < s["psi1"]
+
+
+#: The summary keys of an oblique frictional impact that two partitions must give alike.
+RANK_KEYS = ("restitution", "restitution_tangential", "angular_velocity_final", "psi2", "rebound_angle_contact",
+             "friction_dissipation", "tangential_impulse", "contact_time", "max_contact_force", "max_indentation")
+
+
+@pytest.mark.mpi
+@pytest.mark.subprocess
+def test_partial_slip_two_ranks_equal_one(tmp_path):
+    """The partial-slip impact (20 degrees, mu = 0.3, psi1 = 1.0: a stick zone that grows and vanishes, three
+    steps through the Tresca projection) as `run.py` on 1 and 2 ranks. The partition changes GAMG's aggregates
+    (13395 CG iterations on 1 rank, 2.7 % more or fewer on 2), so each CG stops at another point within its rtol
+    1e-8 and the friction fixed point at another iterate within FRICTION_TOL = 1e-8. Measured: the summary keys
+    differ by 6.6e-12 (max_indentation) to 1.8e-9 (psi2, a difference v_x - R w_y over mu V_n; the contact
+    point's rebound angle 1.7e-9); the stick flags of contact_patch.npz, matched by node coordinates (the
+    candidate order follows the partition), are the same at every record, the nodal friction forces within
+    2.6e-7 of the largest (a sticking node's force is a reaction, S x - b, of the CG's solution), the Tresca
+    steps the same. Bounds: 1e-7 relative on the summary (55 times), 1e-5 on the nodal friction forces."""
+    out = {}
+    for ranks in (1, 2):
+        folder = tmp_path / f"n{ranks}"
+        proc = run_python(["run.py", "scenes/coarse.toml", *[a for o in COARSE for a in ("--set", o)], "--set",
+                           "ball.angle=20", "--set", "contact.friction=0.3", "--out", str(folder), "--force",
+                           "--quiet"], ranks=ranks, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        out[ranks] = (json.loads((folder / "summary.json").read_text()), np.load(folder / "contact_patch.npz"))
+    (a, pa), (b, pb) = out[1], out[2]
+    assert b["ranks"] == 2 and b["symmetry"] == "half" and b["nsteps"] == a["nsteps"]
+    assert b["friction_uzawa_steps"] == a["friction_uzawa_steps"]
+    for key in RANK_KEYS:
+        va, vb = np.atleast_1d(np.asarray(a[key], dtype=float)), np.atleast_1d(np.asarray(b[key], dtype=float))
+        assert np.abs(vb - va).max() <= 1e-7 * np.abs(va).max(), (key, va, vb)
+    # the same candidates in another order: match them by their reference x, y, z (the nearest node)
+    xa, xb = (np.column_stack([p["x"], p["y"], p["z"]]) for p in (pa, pb))
+    dist = np.linalg.norm(xa[:, None, :] - xb[None, :, :], axis=2)
+    order_a, order_b = np.arange(xa.shape[0]), dist.argmin(axis=1)
+    assert dist[order_a, order_b].max() <= 1e-12 * float(pa["radius"])
+    assert np.unique(order_b).size == order_b.size
+    assert np.array_equal(pa["steps"], pb["steps"])
+    assert pa["stick"].any() and not pa["stick"].all()
+    np.testing.assert_array_equal(pb["stick"][:, order_b], pa["stick"][:, order_a])
+    np.testing.assert_array_equal(pb["peak_stick"][order_b], pa["peak_stick"][order_a])
+    ta, tb = pa["tangential_forces"][:, order_a], pb["tangential_forces"][:, order_b]
+    assert np.abs(tb - ta).max() <= 1e-5 * np.abs(ta).max()
