@@ -49,6 +49,7 @@ log = logging.getLogger(__name__)
 DEFAULT_RTOL_3D = 1e-8  # the CG tolerance relative to the step's right-hand side, unless solver.rtol is given
 FRICTION_TOL = 1e-8  # the friction fixed point's change of the slip forces, relative to the largest mu lambda
 UZAWA_STEP = 0.5  # the first rho of the Tresca projection t <- proj(t - rho c s) after a stick-slip cycle
+STALLS_TO_PROJECTION = 5  # iterations on unchanged sets whose change does not fall before the projection
 ANDERSON_DEPTH = 5  # the slip forces' fixed point is accelerated over this many past iterates (Anderson 1965)
 
 
@@ -501,13 +502,14 @@ class ActiveSetStep:
                 area = float(w[active].sum())
                 result.stick_fraction = float(w[stick].sum()) / area if area > 0.0 else 0.0
                 return active
-            if uzawa:  # a step too long for the nodes' coupling oscillates (I - rho c C has an eigenvalue
-                # below -1): where the change stops falling, a quarter of the step, the history restarted
-                stalls = stalls + 1 if change >= previous else 0
-                previous = change
-                if stalls >= 2:
-                    rho, stalls, previous = rho / 4.0, 0, np.inf
-                    history.clear()
+            same_sets = np.array_equal(new_active, active) and np.array_equal(new_stick, stick)
+            stalls = stalls + 1 if (same_sets and change >= previous) else 0
+            previous = change if same_sets else np.inf
+            if uzawa and stalls >= 2:  # a step too long for the nodes' coupling oscillates (I - rho c C has an
+                # eigenvalue below -1): where the change stops falling, a quarter of the step, the history restarted
+                rho, stalls, previous = rho / 4.0, 0, np.inf
+                history.clear()
+            stalled = not uzawa and stalls >= STALLS_TO_PROJECTION  # the fixed point stagnates on fixed sets
             if np.array_equal(new_active, active) and np.array_equal(new_stick, stick):
                 history.append((slip_force.ravel().copy(), new_slip_force.ravel().copy()))
                 del history[:-ANDERSON_DEPTH - 1]
@@ -516,8 +518,9 @@ class ActiveSetStep:
                 history.clear()
             key = new_active.tobytes() + new_stick.tobytes()
             moved = not (np.array_equal(new_active, active) and np.array_equal(new_stick, stick))
-            if not uzawa and moved and key in seen:  # active-set ping-pong at the stick-slip edge
+            if stalled or (not uzawa and moved and key in seen):  # ping-pong at the stick-slip edge, or stagnation
                 uzawa = True
+                stalls, previous = 0, np.inf
                 history.clear()
                 t_all = np.where(stick[:, None], t_it, new_slip_force)  # held nodes: their reaction, into the disk
                 tn = np.linalg.norm(t_all, axis=1)
