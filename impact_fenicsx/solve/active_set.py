@@ -445,6 +445,8 @@ class ActiveSetStep:
         seen: set[bytes] = set()  # the (normal, stick) sets tried: one seen again is a cycle
         uzawa = False  # after a cycle: every contact node loaded, t <- proj(t - rho c s) (module docstring)
         rho, previous, stalls = UZAWA_STEP, np.inf, 0  # the projection's step, its last change, non-decreases
+        seen_normal: set[bytes] = set()  # the normal sets met in the projection
+        locked = None  # the normal set's nodes allowed in contact once it cycled in the projection
         for it in range(1, self.max_it + 1):
             self._set_fixed(active, stick)
             mine = active[slots]
@@ -469,6 +471,16 @@ class ActiveSetStep:
             t_it = np.where(stick[:, None], reaction[:, :2] / h, slip_force)
             slip = h * v_t + 0.5 * h * xc[:, :2]  # m, over the step
             new_active = np.where(active, mu > 0.0, gap < -gap_tol)
+            if uzawa:
+                # an edge node that enters and leaves in turn (its slip force, lagged by one iteration, lifts it):
+                # once the normal set repeats in the projection, such nodes stay out (the gap left, at most a
+                # step's tolerance, is reported as the run's penetration)
+                if locked is not None:
+                    new_active &= locked
+                elif not np.array_equal(new_active, active) and new_active.tobytes() in seen_normal:
+                    locked = new_active & active
+                    new_active = locked.copy()
+                seen_normal.add(new_active.tobytes())
             q = t_it - self.c_slip[:, None] * slip
             qn = np.linalg.norm(q, axis=1)
             bound = mu_f * lam_it
