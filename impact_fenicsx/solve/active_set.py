@@ -446,7 +446,7 @@ class ActiveSetStep:
         uzawa = False  # after a cycle: every contact node loaded, t <- proj(t - rho c s) (module docstring)
         rho, previous, stalls = UZAWA_STEP, np.inf, 0  # the projection's step, its last change, non-decreases
         seen_normal: set[bytes] = set()  # the normal sets met in the projection
-        locked = None  # the normal set's nodes allowed in contact once it cycled in the projection
+        locked = None  # the nodes held in contact once the normal set cycled in the projection
         for it in range(1, self.max_it + 1):
             self._set_fixed(active, stick)
             mine = active[slots]
@@ -473,12 +473,14 @@ class ActiveSetStep:
             new_active = np.where(active, mu > 0.0, gap < -gap_tol)
             if uzawa:
                 # an edge node that enters and leaves in turn (its slip force, lagged by one iteration, lifts it):
-                # once the normal set repeats in the projection, such nodes stay out (the gap left, at most a
-                # step's tolerance, is reported as the run's penetration)
+                # once the normal set repeats in the projection, such nodes stay in contact, where the slip force
+                # mu lambda and the lambda it leaves have a common fixed point (lambda_0 / (1 + mu beta) for a
+                # node whose lambda falls by beta per newton of its own slip force); the force is clipped at zero
+                # should it end tensile
                 if locked is not None:
-                    new_active &= locked
+                    new_active |= locked
                 elif not np.array_equal(new_active, active) and new_active.tobytes() in seen_normal:
-                    locked = new_active & active
+                    locked = new_active | active
                     new_active = locked.copy()
                 seen_normal.add(new_active.tobytes())
             q = t_it - self.c_slip[:, None] * slip
