@@ -49,7 +49,8 @@ log = logging.getLogger(__name__)
 DEFAULT_RTOL_3D = 1e-8  # the CG tolerance relative to the step's right-hand side, unless solver.rtol is given
 FRICTION_TOL = 1e-8  # the friction fixed point's change of the slip forces, relative to the largest mu lambda
 UZAWA_STEP = 0.5  # the first rho of the Tresca projection t <- proj(t - rho c s) after a stick-slip cycle
-STALLS_TO_PROJECTION = 5  # iterations on unchanged sets whose change does not fall before the projection
+STALLS_TO_PROJECTION = 5  # iterations on unchanged sets whose change falls by less than STALL_RATE, then
+STALL_RATE = 0.9  # the projection (in the projection, 2 iterations whose change does not fall: a shorter step)
 ANDERSON_DEPTH = 5  # the slip forces' fixed point is accelerated over this many past iterates (Anderson 1965)
 
 
@@ -517,7 +518,8 @@ class ActiveSetStep:
                 result.stick_fraction = float(w[stick].sum()) / area if area > 0.0 else 0.0
                 return active
             same_sets = np.array_equal(new_active, active) and np.array_equal(new_stick, stick)
-            stalls = stalls + 1 if (same_sets and change >= previous) else 0
+            rate = 1.0 if uzawa else STALL_RATE  # the projection: an oscillation; the fixed point: a crawl
+            stalls = stalls + 1 if (same_sets and change >= rate * previous) else 0
             previous = change if same_sets else np.inf
             if uzawa and stalls >= 2:  # a step too long for the nodes' coupling oscillates (I - rho c C has an
                 # eigenvalue below -1): where the change stops falling, a quarter of the step, the history restarted
