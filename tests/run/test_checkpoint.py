@@ -301,12 +301,14 @@ def test_a_resumed_oblique_frictional_run_equals_the_uninterrupted_one(case, sha
     another iterate. Measured (1 rank; checkpoint at 110, and at 60 and 150 as well): the summary keys 1.6e-11
     (restitution) to 8.2e-10 (psi2, a difference v_x - R w_y over mu V_n; 3.3e-9 from step 150), the history's
     forces, energies and gaps at most 4.0e-9 (tangential force; 4.5e-9 from step 150) of their largest value;
-    the stick fraction, the contact nodes and friction_uzawa_steps equal. The bounds, 1e-7 relative, leave 20
-    times that; a friction state lost on resume (tangential_impulse, or friction_uzawa_steps, which was 1
-    instead of 3 before it went into LoopState) fails them. The state the active set starts from (the stick
+    the stick fraction and the contact nodes equal. The bounds, 1e-7 relative, leave 20 times that; a friction
+    state lost on resume (tangential_impulse) fails them. friction_uzawa_steps is checkpointed (it said 1
+    instead of 3 before it went into LoopState) but not compared: since the projection is also taken where the
+    fixed point crawls, the count turns on convergence rates that the CG's first guess moves (3 against 11
+    measured after that change). The state the active set starts from (the stick
     flags and friction forces) changes only the iterations, the step's solution being unique: the first step
     after the resume takes the uninterrupted run's active-set iterations with it (4 at step 111) and 29 without
-    it, and one more step then needs the Tresca projection (measured), both checked here. The iteration counts
+    it, checked here. The iteration counts
     later in the contact follow the CG's guess (they differ at the stick-slip edge, from step 166 on)."""
     from impact_fenicsx.config.scene import load_scene
     from impact_fenicsx.run.runner import run_scene
@@ -327,7 +329,8 @@ def test_a_resumed_oblique_frictional_run_equals_the_uninterrupted_one(case, sha
     assert k == every * (a["nsteps"] // every) and 1 < k < 204  # the last checkpoint, in mid-contact
     b = run_scene(load_scene(copy / "scene.toml"), copy, quiet=True, resume=True)
     assert b["resumed"] is True and b["nsteps"] == a["nsteps"]
-    assert b["friction_uzawa_steps"] == a["friction_uzawa_steps"]
+    # the count of Tresca-finished steps is not compared: whether a step stalls into the projection turns on
+    # its convergence rate, which the first guess (not checkpointed) moves; the results below are what agree
     for key in FRICTION_KEYS:
         va, vb = np.atleast_1d(np.asarray(a[key], dtype=float)), np.atleast_1d(np.asarray(b[key], dtype=float))
         assert np.abs(vb - va).max() <= 1e-7 * np.abs(va).max(), (key, va, vb)
