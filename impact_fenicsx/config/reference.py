@@ -257,8 +257,8 @@ SUMMARY = (
     Entry("psi1", "1", "Maw, Barber and Fawcett's incidence at the contact point, kappa v_c / (mu V_n), kappa = "
           "2 (1 - nu) / (2 - nu); null without friction", "3d"),
     Entry("psi2", "1", "the same at separation, over the incident V_n; null without friction or separation", "3d"),
-    Entry("friction_uzawa_steps", "", "steps whose stick-slip active set cycled and were finished by the Tresca "
-          "projection (solve/active_set.py)", "friction"),
+    Entry("friction_uzawa_steps", "", "steps whose stick-slip active set cycled or stalled and were finished by "
+          "the Tresca projection (solve/active_set.py)", "friction"),
     Entry("ranks", "", "MPI ranks of the run"),
     Entry("mesh_key", "", "digest of the mesh parameters (the file name of the cached mesh in meshes/)"),
     Entry("mesh_generated", "", "true when the mesh was generated, false when read from the cache"),

@@ -675,13 +675,13 @@ class ImpactSimulation:
             out["velocity_final"] = [float(c) for c in motion["velocity"]]
             out["angular_velocity_final"] = [float(c) for c in motion["angular_velocity"]]
             self._rotation_warning(float(np.linalg.norm(motion["angular_velocity"])))
-            out.update(self._tangential_summary(motion["velocity"], motion["angular_velocity"]))
+            out.update(self._tangential_summary(motion))
         else:  # a body of revolution moves along its axis and does not turn
             out["velocity_final"] = [0.0, 0.0, float(self.ball.mean_vertical_velocity())]
             out["angular_velocity_final"] = [0.0, 0.0, 0.0]
         return out
 
-    def _tangential_summary(self, v: np.ndarray, w: np.ndarray) -> dict:
+    def _tangential_summary(self, motion: dict) -> dict:
         """The oblique impact's rebound (SI units, angles in degrees from the normal, positive along +x):
 
             e_t = v_x' / V_t,   rebound angle atan(v_x' / v_z'),
@@ -693,6 +693,7 @@ class ImpactSimulation:
         with V_t = ball.speed sin(angle), V_n the normal impact speed. None where undefined (no tangential
         speed, no friction, no separation)."""
         sc = self.scene
+        v, w, inertia = motion["velocity"], motion["angular_velocity"], motion["inertia"]
         R, mu = sc.ball.radius, sc.contact.friction
         V_t, V_n = sc.tangential_speed, self.plan.impact_speed
         w0 = np.asarray(sc.ball.spin, dtype=float)
@@ -702,7 +703,6 @@ class ImpactSimulation:
         nu = sc.ball.poisson_ratio
         kappa = 2.0 * (1.0 - nu) / (2.0 - nu)
         usable = separated and V_n > 0.0
-        inertia = self.ball.rigid_body_motion(self.symmetry)["inertia"]
         out = {
             "inertia_ratio": float(inertia[1, 1]) / (self.mass * R**2),
             "restitution_tangential": float(v[0]) / V_t if (separated and V_t > 0.0) else None,

@@ -501,8 +501,8 @@ class ActiveSetStep:
             log.debug("friction it %d%s: %d -> %d active, %d -> %d stick, change %.3e of %.3e", it,
                       " (projection)" if uzawa else "", active.sum(), new_active.sum(), stick.sum(),
                       new_stick.sum(), change, float(bound.max(initial=0.0)))
-            settled = (np.array_equal(new_active, active) and np.array_equal(new_stick, stick)
-                       and change <= FRICTION_TOL * max(float(bound.max(initial=0.0)), 1e-300))
+            same_sets = np.array_equal(new_active, active) and np.array_equal(new_stick, stick)
+            settled = (same_sets and change <= FRICTION_TOL * max(float(bound.max(initial=0.0)), 1e-300))
             if settled:
                 self._last_iterations = it
                 self.iterations += it
@@ -517,7 +517,6 @@ class ActiveSetStep:
                 area = float(w[active].sum())
                 result.stick_fraction = float(w[stick].sum()) / area if area > 0.0 else 0.0
                 return active
-            same_sets = np.array_equal(new_active, active) and np.array_equal(new_stick, stick)
             rate = 1.0 if uzawa else STALL_RATE  # the projection: an oscillation; the fixed point: a crawl
             stalls = stalls + 1 if (same_sets and change >= rate * previous) else 0
             previous = change if same_sets else np.inf
@@ -526,15 +525,14 @@ class ActiveSetStep:
                 rho, stalls, previous = rho / 4.0, 0, np.inf
                 history.clear()
             stalled = not uzawa and stalls >= STALLS_TO_PROJECTION  # the fixed point stagnates on fixed sets
-            if np.array_equal(new_active, active) and np.array_equal(new_stick, stick):
+            if same_sets:
                 history.append((slip_force.ravel().copy(), new_slip_force.ravel().copy()))
                 del history[:-ANDERSON_DEPTH - 1]
                 new_slip_force = _anderson(history).reshape(slip_force.shape)
             else:
                 history.clear()
             key = new_active.tobytes() + new_stick.tobytes()
-            moved = not (np.array_equal(new_active, active) and np.array_equal(new_stick, stick))
-            if stalled or (not uzawa and moved and key in seen):  # ping-pong at the stick-slip edge, or stagnation
+            if stalled or (not uzawa and not same_sets and key in seen):  # ping-pong at the stick-slip edge, or stagnation
                 uzawa = True
                 stalls, previous = 0, np.inf
                 history.clear()

@@ -536,16 +536,21 @@ def test_the_patch_mirrors_to_the_whole_plane():
 
 
 # ------------------------------------------------------------------------------------ friction (issue 18)
+def _oblique_report_run(out, angle, mu):
+    """`run.py` on the coarse ball at `angle` degrees with friction `mu`, 300 um on the 3D half model, with the
+    report; returns the run folder."""
+    proc = run_python(["run.py", "scenes/coarse.toml", "--out", str(out), "--set", f"ball.angle={angle}", "--set",
+                       f"contact.friction={mu}", "--set", "mesh.size_contact=300e-6", "--set", "mesh.size_far=1.5e-3",
+                       "--set", "output.report=true", "--force", "-q"], timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
 @pytest.fixture(scope="module")
 def friction_run(tmp_path_factory):
     """The coarse ball at 60 degrees with mu = 0.1 on the 3D half model (300 um, 6294 dofs, 216 steps, about
     13 s) with the report, run as `run.py`: psi1 = 14.3, far beyond Maw's 4 chi = 5.77, gross sliding all through."""
-    out = tmp_path_factory.mktemp("report_friction") / "f60"
-    proc = run_python(["run.py", "scenes/coarse.toml", "--out", str(out), "--set", "ball.angle=60", "--set",
-                       "contact.friction=0.1", "--set", "mesh.size_contact=300e-6", "--set", "mesh.size_far=1.5e-3",
-                       "--set", "output.report=true", "--force", "-q"], timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    return out
+    return _oblique_report_run(tmp_path_factory.mktemp("report_friction") / "f60", angle=60, mu=0.1)
 
 
 def _panel(data, ylabel):
@@ -669,12 +674,7 @@ def test_maw_psi2_curve():
 def partial_slip_run(tmp_path_factory):
     """The coarse ball at 20 degrees with mu = 0.3 (psi1 = 0.98: Maw's partial slip, a stick zone that grows and
     shrinks) on the 3D half model at 300 um with the report (about 22 s), run as `run.py`."""
-    out = tmp_path_factory.mktemp("report_partial_slip") / "a20"
-    proc = run_python(["run.py", "scenes/coarse.toml", "--out", str(out), "--set", "ball.angle=20", "--set",
-                       "contact.friction=0.3", "--set", "mesh.size_contact=300e-6", "--set", "mesh.size_far=1.5e-3",
-                       "--set", "output.report=true", "--force", "-q"], timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    return out
+    return _oblique_report_run(tmp_path_factory.mktemp("report_partial_slip") / "a20", angle=20, mu=0.3)
 
 
 @pytest.mark.subprocess
