@@ -15,6 +15,11 @@ and |dev sigma| is the Euclidean norm of the Mandel deviator. Tangents are 4x4 M
 `to_mandel` / `from_mandel` convert from / to tensor components (the convention of
 analysis/stress_measures.py). SI units: Pa, Pa s, s, J/m^3. Tension positive.
 
+The 3D body (geometry/kinematics.py Solid3D) uses Mandel 6-vectors (xx, yy, zz, sqrt2 yz, sqrt2 xz, sqrt2 xy)
+with 6x6 tangents: every function here takes either, by the length m of the last axis (4 or 6). In both the
+normal components come first, so the trace is the sum of the first three entries and the algebra below is the
+same (the return map is written in tensor invariants: it does not know the layout).
+
 Model (thesis sec. 1.2.2-1.2.3)
 -------------------------------
 sigma = C : (eps - eps_p), C = lambda I (x) I + 2 mu I_4 (isotropic Hooke's law);
@@ -72,11 +77,37 @@ from ..elastic_constants import bulk_modulus, lame_from_young, young_from_lame
 
 SQRT2 = math.sqrt(2.0)
 SQRT_2_3 = math.sqrt(2.0 / 3.0)
-#: The identity tensor as a Mandel 4-vector.
-IDENTITY = np.array([1.0, 1.0, 1.0, 0.0])
-#: The deviatoric projector P_dev = I_4 - I (x) I / 3 as a 4x4 Mandel matrix (symmetric, idempotent).
-P_DEV = np.eye(4) - np.outer(IDENTITY, IDENTITY) / 3.0
-_MANDEL_SCALE = np.array([1.0, 1.0, 1.0, SQRT2])
+#: The Mandel vector lengths: 4 (axisymmetric: rr, zz, tt, rz) and 6 (3D: xx, yy, zz, yz, xz, xy).
+COMPONENTS = (4, 6)
+
+
+def identity(m: int = 4) -> npt.NDArray[np.float64]:
+    """The identity tensor as a Mandel m-vector (ones on the three normal components)."""
+    _check_components(m)
+    return np.concatenate([np.ones(3), np.zeros(m - 3)])
+
+
+def deviatoric_projector(m: int = 4) -> npt.NDArray[np.float64]:
+    """P_dev = I - I (x) I / 3 as an m x m Mandel matrix (symmetric, idempotent)."""
+    one = identity(m)
+    return np.eye(m) - np.outer(one, one) / 3.0
+
+
+def _mandel_scale(m: int) -> npt.NDArray[np.float64]:
+    _check_components(m)
+    return np.concatenate([np.ones(3), np.full(m - 3, SQRT2)])
+
+
+def _check_components(m: int) -> None:
+    if m not in COMPONENTS:
+        raise ValueError(f"a Mandel vector has 4 (axisymmetric) or 6 (3D) components, got {m}")
+
+
+#: The identity tensor as a Mandel 4-vector (axisymmetric).
+IDENTITY = identity(4)
+#: The deviatoric projector as a 4x4 Mandel matrix (axisymmetric); `deviatoric_projector(6)` in 3D.
+P_DEV = deviatoric_projector(4)
+_P_DEV = {m: deviatoric_projector(m) for m in COMPONENTS}
 #: Below this fraction of plastic points `update` gathers them and works on the subset, above it on all points.
 SUBSET_FRACTION = 0.125
 
@@ -127,41 +158,46 @@ class J2Material:
 
 @dataclass
 class J2Result:
-    """What `update` returns; arrays over the N points, Mandel components (rr, zz, tt, sqrt(2) rz)."""
+    """What `update` returns; arrays over the N points, Mandel components (m = 4: rr, zz, tt, sqrt(2) rz;
+    m = 6 in 3D: xx, yy, zz, sqrt2 yz, sqrt2 xz, sqrt2 xy)."""
 
-    stress: npt.NDArray[np.float64]  # (N, 4) Pa, sigma at the end of the step
-    eps_p: npt.NDArray[np.float64]  # (N, 4) plastic strain at the end of the step (deviatoric)
+    stress: npt.NDArray[np.float64]  # (N, m) Pa, sigma at the end of the step
+    eps_p: npt.NDArray[np.float64]  # (N, m) plastic strain at the end of the step (deviatoric)
     alpha: npt.NDArray[np.float64]  # (N,) equivalent plastic strain at the end of the step
     plastic: npt.NDArray[np.bool_]  # (N,) True where the trial stress is outside K(alpha_old)
     dgamma: npt.NDArray[np.float64]  # (N,) |eps_p - eps_p_old| (Mandel norm), 0 at elastic points
-    normal: npt.NDArray[np.float64]  # (N, 4) flow direction n = dev sigma / |dev sigma|, 0 at elastic points
+    normal: npt.NDArray[np.float64]  # (N, m) flow direction n = dev sigma / |dev sigma|, 0 at elastic points
     beta_t: npt.NDArray[np.float64]  # (N,) tangent factors: C_alg = C - 2 mu [beta_t (P_dev - n n) + beta_n n n]
     beta_n: npt.NDArray[np.float64]  # (N,)
-    tangent: npt.NDArray[np.float64] | None = None  # (N, 4, 4) Pa, consistent tangent C_alg (ds = C_alg de)
+    tangent: npt.NDArray[np.float64] | None = None  # (N, m, m) Pa, consistent tangent C_alg (ds = C_alg de)
     psi: npt.NDArray[np.float64] | None = None  # (N,) J/m^3, elastic energy 1/2 (eps - eps_p) : C : (eps - eps_p)
     hardening_energy: npt.NDArray[np.float64] | None = None  # (N,) J/m^3, 1/2 H alpha^2
     omega: npt.NDArray[np.float64] | None = None  # (N,) J/m^3, incremental potential, d omega / d eps = stress
 
 
 def to_mandel(t: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    """Tensor components (rr, zz, tt, rz) in the last axis (strain or stress) to Mandel (rz times sqrt 2)."""
-    return np.asarray(t, dtype=float) * _MANDEL_SCALE
+    """Tensor components (rr, zz, tt, rz), or (xx, yy, zz, yz, xz, xy), in the last axis (strain or stress) to
+    Mandel (the shears times sqrt 2)."""
+    t = np.asarray(t, dtype=float)
+    return t * _mandel_scale(t.shape[-1])
 
 
 def from_mandel(m: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    """Mandel components (rr, zz, tt, sqrt(2) rz) in the last axis to tensor components (rr, zz, tt, rz)."""
-    return np.asarray(m, dtype=float) / _MANDEL_SCALE
+    """Mandel components (the shears times sqrt 2) in the last axis to tensor components."""
+    m = np.asarray(m, dtype=float)
+    return m / _mandel_scale(m.shape[-1])
 
 
-def elastic_tangent(material: J2Material) -> npt.NDArray[np.float64]:
-    """Hooke's law C = lambda I (x) I + 2 mu I_4 as a 4x4 Mandel matrix, Pa."""
-    return material.lame_lambda * np.outer(IDENTITY, IDENTITY) + 2.0 * material.lame_mu * np.eye(4)
+def elastic_tangent(material: J2Material, m: int = 4) -> npt.NDArray[np.float64]:
+    """Hooke's law C = lambda I (x) I + 2 mu I_4 as an m x m Mandel matrix (m = 4 axisymmetric, 6 in 3D), Pa."""
+    one = identity(m)
+    return material.lame_lambda * np.outer(one, one) + 2.0 * material.lame_mu * np.eye(m)
 
 
 def von_mises(stress: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    """sigma_vM = sqrt(3/2) |dev sigma| (thesis eq. 1.35) of Mandel stresses (..., 4), Pa."""
+    """sigma_vM = sqrt(3/2) |dev sigma| (thesis eq. 1.35) of Mandel stresses (..., m), Pa."""
     s = np.asarray(stress, dtype=float)
-    d = s @ P_DEV
+    d = s @ _P_DEV[s.shape[-1]]
     return np.sqrt(1.5 * np.einsum("...i,...i->...", d, d))
 
 
@@ -199,16 +235,16 @@ def update(eps: npt.ArrayLike, eps_p_old: npt.ArrayLike, alpha_old: npt.ArrayLik
     """Backward-Euler return map of Perzyna J2 viscoplasticity (thesis eq. 1.32 with 1.37) at N points.
 
     Args:
-        eps: total strain at the end of the step, (N, 4) Mandel.
-        eps_p_old: plastic strain at the start of the step, (N, 4) Mandel, deviatoric (as this function
+        eps: total strain at the end of the step, (N, m) Mandel, m = 4 (axisymmetric) or 6 (3D).
+        eps_p_old: plastic strain at the start of the step, (N, m) Mandel, deviatoric (as this function
             returns it).
         alpha_old: equivalent plastic strain at the start of the step, (N,), >= 0.
         material: the material.
         dt: step, s; needed (> 0) only if material.viscoplastic_viscosity > 0.
-        tangent: also return the consistent tangent (N, 4, 4): C at elastic points, C_alg (module docstring)
+        tangent: also return the consistent tangent (N, m, m): C at elastic points, C_alg (module docstring)
             at plastic ones.
         energies: also return psi, hardening_energy and omega (N,), J/m^3.
-        tangent_out: an optional (N, 4, 4) float64 C-contiguous array the tangent is written into (and
+        tangent_out: an optional (N, m, m) float64 C-contiguous array the tangent is written into (and
             returned), to save a 16 N-double allocation per call.
 
     Returns:
@@ -222,14 +258,14 @@ def update(eps: npt.ArrayLike, eps_p_old: npt.ArrayLike, alpha_old: npt.ArrayLik
     eps = np.asarray(eps, dtype=float)
     eps_p_old = np.asarray(eps_p_old, dtype=float)
     alpha_old = np.asarray(alpha_old, dtype=float)
-    if eps.ndim != 2 or eps.shape[1] != 4:
-        raise ValueError(f"eps must have shape (N, 4), got {eps.shape}")
-    n_pts = eps.shape[0]
+    if eps.ndim != 2 or eps.shape[1] not in COMPONENTS:
+        raise ValueError(f"eps must have shape (N, 4) or (N, 6), got {eps.shape}")
+    n_pts, m = eps.shape
     if eps_p_old.shape != eps.shape or alpha_old.shape != (n_pts,):
         raise ValueError(f"eps_p_old must be {eps.shape} and alpha_old ({n_pts},), got {eps_p_old.shape} and "
                          f"{alpha_old.shape}")
-    if tangent_out is not None and (tangent_out.shape != (n_pts, 4, 4) or tangent_out.dtype != np.float64):
-        raise ValueError(f"tangent_out must be float64 of shape {(n_pts, 4, 4)}, got {tangent_out.dtype} "
+    if tangent_out is not None and (tangent_out.shape != (n_pts, m, m) or tangent_out.dtype != np.float64):
+        raise ValueError(f"tangent_out must be float64 of shape {(n_pts, m, m)}, got {tangent_out.dtype} "
                          f"{tangent_out.shape}")
     mu, kappa = material.lame_mu, material.bulk_modulus
     h, eta = material.hardening_modulus, material.viscoplastic_viscosity
@@ -237,7 +273,7 @@ def update(eps: npt.ArrayLike, eps_p_old: npt.ArrayLike, alpha_old: npt.ArrayLik
         raise ValueError(f"a Perzyna viscosity {eta} Pa s needs a step dt > 0, got {dt}")
     denom = 2.0 * mu + 2.0 / 3.0 * h + (eta / dt if eta > 0.0 else 0.0)  # D of the module docstring
 
-    # Trial state; `s` is the one (N, 4) work array: the trial deviator, then the new deviator, then the stress.
+    # Trial state; `s` is the one (N, m) work array: the trial deviator, then the new deviator, then the stress.
     s = eps - eps_p_old
     tr = s[:, 0] + s[:, 1] + s[:, 2]  # tr(eps - eps_p) = tr(eps - eps_p_new): eps_p is deviatoric
     s *= 2.0 * mu
@@ -253,14 +289,14 @@ def update(eps: npt.ArrayLike, eps_p_old: npt.ArrayLike, alpha_old: npt.ArrayLik
     beta_t = np.zeros(n_pts)
     beta_n = np.zeros(n_pts)
     if idx.size == 0:
-        eps_p, alpha, normal = eps_p_old.copy(), alpha_old.copy(), np.zeros((n_pts, 4))
+        eps_p, alpha, normal = eps_p_old.copy(), alpha_old.copy(), np.zeros((n_pts, m))
     elif idx.size < SUBSET_FRACTION * n_pts:  # few plastic points: work on the gathered subset
         inv = 1.0 / norm[idx]
         dg = over[idx] / denom
         n = s[idx] * inv[:, None]
         bt = (2.0 * mu) * dg * inv
         s[idx] *= (1.0 - bt)[:, None]
-        eps_p, alpha, normal = eps_p_old.copy(), alpha_old.copy(), np.zeros((n_pts, 4))
+        eps_p, alpha, normal = eps_p_old.copy(), alpha_old.copy(), np.zeros((n_pts, m))
         eps_p[idx] += dg[:, None] * n
         alpha[idx] += SQRT_2_3 * dg
         dgamma[idx], beta_t[idx], beta_n[idx], normal[idx] = dg, bt, 2.0 * mu / denom, n
@@ -294,13 +330,13 @@ def update(eps: npt.ArrayLike, eps_p_old: npt.ArrayLike, alpha_old: npt.ArrayLik
 
 def consistent_tangent(result: J2Result, material: J2Material,
                        out: npt.NDArray[np.float64] | None = None) -> npt.NDArray[np.float64]:
-    """The consistent tangent (N, 4, 4) of an update (`update(..., tangent=False)` then this gives the same
+    """The consistent tangent (N, m, m) of an update (`update(..., tangent=False)` then this gives the same
     array as `update(..., tangent=True)`): C at the elastic points, C - 2 mu [beta_t (P_dev - n n) + beta_n n n]
     at the plastic ones. `out` is reused when given."""
     mu = material.lame_mu
-    n_pts = result.stress.shape[0]
-    c_el = elastic_tangent(material)
-    tan = np.empty((n_pts, 4, 4)) if out is None else out
+    n_pts, m = result.stress.shape
+    c_el = elastic_tangent(material, m)
+    tan = np.empty((n_pts, m, m)) if out is None else out
     idx = np.flatnonzero(result.plastic)
     beta_t, beta_n, normal = result.beta_t, result.beta_n, result.normal
     if idx.size == 0:
@@ -317,26 +353,27 @@ def consistent_tangent(result: J2Result, material: J2Material,
 def _plastic_tangent(c_el: npt.NDArray[np.float64], n: npt.NDArray[np.float64], a: npt.NDArray[np.float64],
                      b: npt.NDArray[np.float64], out: npt.NDArray[np.float64] | None = None
                      ) -> npt.NDArray[np.float64]:
-    """c_el - a_k P_dev - b_k n_k n_k^T for M points, (M, 4, 4); exactly symmetric, exactly c_el where a = b = 0.
+    """c_el - a_k P_dev - b_k n_k n_k^T for M points, (M, m, m); exactly symmetric, exactly c_el where a = b = 0.
 
-    Built one component at a time on contiguous length-M rows (numpy is slow on (M, 4, 4) broadcasts with
-    inner length 4), then transposed into the point-major layout in one copy.
+    Built one component at a time on contiguous length-M rows (numpy is slow on (M, m, m) broadcasts with
+    inner length m), then transposed into the point-major layout in one copy.
     """
-    m = n.shape[0]
+    npts, m = n.shape
+    p_dev = _P_DEV[m]
     nt = np.ascontiguousarray(n.T)
     bnt = nt * b
-    comp = np.empty((4, 4, m))
-    for i in range(4):
-        for j in range(i, 4):
+    comp = np.empty((m, m, npts))
+    for i in range(m):
+        for j in range(i, m):
             x = comp[i, j]
             np.multiply(bnt[i], nt[j], out=x)
             np.negative(x, out=x)
-            if P_DEV[i, j] != 0.0:
-                x -= P_DEV[i, j] * a
+            if p_dev[i, j] != 0.0:
+                x -= p_dev[i, j] * a
             x += c_el[i, j]
             if j != i:
                 comp[j, i] = x
     if out is None:
-        out = np.empty((m, 4, 4))
+        out = np.empty((npts, m, m))
     out[...] = comp.transpose(2, 0, 1)
     return out

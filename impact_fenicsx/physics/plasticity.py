@@ -8,7 +8,8 @@ functions, and the assembly of
 
     f_int(w) = 2 pi int s . e(w) r dx,     K_t(du, w) = 2 pi int e(w) . C_alg e(du) r dx
 
-(Mandel 4-vectors, thesis eq. 5.1: stress and plastic strain as unknowns with their own evolution). `commit()`
+(Mandel 4-vectors on the axisymmetric body; on a 3D body Mandel 6-vectors and no 2 pi r weight: the
+kinematics of the mesh, geometry/kinematics.py, says which; thesis eq. 5.1: stress and plastic strain as unknowns with their own evolution). `commit()`
 makes the last update the state of the step; the plastic work of the step is the trapezoidal
 1/2 (s^k + s^{k+1}) . (eps_p^{k+1} - eps_p^k), which closes the energy ledger exactly with the time scheme's
 averaged internal force (j2.plastic_work_increment). Collective on the mesh's communicator where it reduces.
@@ -26,27 +27,44 @@ from dolfinx.fem import petsc as fem_petsc
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from ..geometry.kinematics import TWO_PI, Axisymmetric, quadrature_degree, stress
+from ..geometry.kinematics import TWO_PI, kinematics_for, quadrature_degree, stress
 from . import j2
 
 
+def state_quadrature_degree(V) -> int:
+    """The quadrature degree of the stress and internal variables: the linear forms' 2p + 1 on the meridian
+    plane (the 2 pi r weight makes the stiffness integrand a polynomial of degree 2p - 1); on tetrahedra
+    2 (p - 1), at least 1, which integrates the stiffness exactly (constant strain in a P1 cell: one point per
+    cell) with positive weights; basix's degree-3 tetrahedron rule has a negative weight, which would make a
+    point's volume, and its plastic work, negative."""
+    p = V.element.basix_element.degree
+    return quadrature_degree(p) if V.mesh.topology.dim == 2 else max(2 * (p - 1), 1)
+
+
 class QuadraturePoints:
-    """The quadrature points of a body's owned cells: coordinates (N, 2) in m and volumes (N,) in m^3
-    (w_q |det J| 2 pi r_q; their sum is the body's volume). Points are ordered cell by cell."""
+    """The quadrature points of a body's owned cells: coordinates (N, d) in m (d = 2 on the meridian plane, 3
+    for a 3D body) and volumes (N,) in m^3 (w_q |det J|, times 2 pi r_q on the meridian plane; their sum is the
+    body's volume). Points are ordered cell by cell."""
 
     def __init__(self, V, degree: int):
         msh = V.mesh
         self.msh = msh
         self.degree = degree
-        self.cells = np.arange(msh.topology.index_map(msh.topology.dim).size_local, dtype=np.int32)
-        self.ref_points, self.ref_weights = basix.make_quadrature(basix.CellType.triangle, degree)
+        d = msh.topology.dim
+        self.cells = np.arange(msh.topology.index_map(d).size_local, dtype=np.int32)
+        cell = basix.CellType.tetrahedron if d == 3 else basix.CellType.triangle
+        self.ref_points, self.ref_weights = basix.make_quadrature(cell, degree)
         self.per_cell = len(self.ref_weights)
         x = ufl.SpatialCoordinate(msh)
-        geo = fem.Expression(ufl.as_vector([x[0], x[1], abs(ufl.JacobianDeterminant(msh))]), self.ref_points)
-        g = geo.eval(msh, self.cells).reshape(self.cells.size, self.per_cell, 3)
-        self.coordinates = np.ascontiguousarray(g[..., :2].reshape(-1, 2))
-        self.volumes = (TWO_PI * g[..., 0] * g[..., 2] * self.ref_weights).reshape(-1)
+        geo = fem.Expression(ufl.as_vector([x[i] for i in range(d)] + [abs(ufl.JacobianDeterminant(msh))]),
+                             self.ref_points)
+        g = geo.eval(msh, self.cells).reshape(self.cells.size, self.per_cell, d + 1)
+        self.coordinates = np.ascontiguousarray(g[..., :d].reshape(-1, d))
+        weight = TWO_PI * g[..., 0] if d == 2 else 1.0  # the volume of revolution per meridian area
+        self.volumes = (weight * g[..., d] * self.ref_weights).reshape(-1)
         self.n = self.volumes.size
+        if not np.all(self.ref_weights > 0.0):
+            raise ValueError(f"the quadrature rule of degree {degree} has a weight <= 0: points of negative volume")
 
     def space(self, shape: tuple[int, ...]) -> fem.FunctionSpace:
         """A quadrature space of values of `shape` at these points."""
@@ -79,22 +97,23 @@ class J2Field:
         self.material = material
         self.law = material.j2
         self.dt = dt
-        kin = Axisymmetric(V.mesh)
-        self.points = pts = QuadraturePoints(V, quadrature_degree(V.element.basix_element.degree))
+        self.kin = kin = kinematics_for(V.mesh)
+        self.m = m = len(kin.strain_components)  # Mandel components: 4 (axisymmetric) or 6 (3D)
+        self.points = pts = QuadraturePoints(V, state_quadrature_degree(V))
         n = pts.n
         # committed state of step k
-        self.eps_p = np.zeros((n, 4))
+        self.eps_p = np.zeros((n, m))
         self.alpha = np.zeros(n)
-        self.stress = np.zeros((n, 4))
+        self.stress = np.zeros((n, m))
         self.trial: j2.J2Result | None = None
-        self._tangent_buffer = np.zeros((n, 4, 4))
+        self._tangent_buffer = np.zeros((n, m, m))
         # the displacement whose strain is evaluated, and the strain expression (compiled once)
         self.u = fem.Function(V)
         self._strain = fem.Expression(kin.strain_vector(self.u), pts.ref_points)
-        self._eps = np.zeros((pts.cells.size, pts.per_cell * 4))
-        # quadrature functions: stress (4) and tangent (4x4)
-        self.Q4 = pts.space((4,))
-        self.Q44 = pts.space((4, 4))
+        self._eps = np.zeros((pts.cells.size, pts.per_cell * m))
+        # quadrature functions: stress (m) and tangent (m x m)
+        self.Q4 = pts.space((m,))
+        self.Q44 = pts.space((m, m))
         self.sigma_q = fem.Function(self.Q4)
         self.tangent_q = fem.Function(self.Q44)
         self._rows4 = pts.dof_rows(self.Q4)
@@ -109,19 +128,19 @@ class J2Field:
 
     # -- the update ----------------------------------------------------------------------------------------
     def strain_at_points(self, u_vec: PETSc.Vec) -> npt.NDArray[np.float64]:
-        """The Mandel strain (N, 4) of the displacement u_vec (owned values) at the points."""
+        """The Mandel strain (N, m) of the displacement u_vec (owned values) at the points."""
         n = u_vec.getLocalSize()
         self.u.x.array[:n] = u_vec.array_r
         self.u.x.scatter_forward()
         self._strain.eval(self.V.mesh, self.points.cells, values=self._eps)
-        return self._eps.reshape(-1, 4)
+        return self._eps.reshape(-1, self.m)
 
     def update(self, u_vec: PETSc.Vec) -> j2.J2Result:
         """Return map from the committed state to the strain of u_vec; the stress goes into its quadrature
         function (the tangent only when `set_tangent` is called). Local (no communication)."""
         eps = self.strain_at_points(u_vec)
         res = j2.update(eps, self.eps_p, self.alpha, self.law, self.dt, tangent=False, energies=True)
-        self.sigma_q.x.array.reshape(-1, 4)[self._rows4] = res.stress
+        self.sigma_q.x.array.reshape(-1, self.m)[self._rows4] = res.stress
         self.trial = res
         self.evaluations += 1
         return res
@@ -129,20 +148,20 @@ class J2Field:
     def set_tangent(self) -> None:
         """The consistent tangent of the last update into its quadrature function. Local."""
         tan = j2.consistent_tangent(self.trial, self.law, self._tangent_buffer)
-        self.tangent_q.x.array.reshape(-1, 16)[self._rows44] = tan.reshape(-1, 16)
+        self.tangent_q.x.array.reshape(-1, self.m**2)[self._rows44] = tan.reshape(-1, self.m**2)
 
     # -- the tangent over the yielding cells -----------------------------------------------------------------
     def _cell_operator(self) -> None:
-        """B (cells, points, 4, dofs): the Mandel strain of each element basis function at the points (one
+        """B (cells, points, m, dofs): the Mandel strain of each element basis function at the points (one
         compiled fem.Expression of the strain of a trial function), and each owned cell's local dofs
         (unrolled, node by node as the element's: 2 node + component), so that e_q = B_q u_cell."""
         pts = self.points
         du = ufl.TrialFunction(self.V)
-        expr = fem.Expression(Axisymmetric(self.V.mesh).strain_vector(du), pts.ref_points)
+        expr = fem.Expression(self.kin.strain_vector(du), pts.ref_points)
         bs = self.V.dofmap.index_map_bs
         nodes = self.V.dofmap.list[pts.cells]
         ndofs = nodes.shape[1] * bs
-        self._B = expr.eval(self.V.mesh, pts.cells).reshape(pts.cells.size, pts.per_cell, 4, ndofs)
+        self._B = expr.eval(self.V.mesh, pts.cells).reshape(pts.cells.size, pts.per_cell, self.m, ndofs)
         self._cell_dofs = (bs * nodes[:, :, None] + np.arange(bs)).reshape(pts.cells.size, ndofs).astype(
             PETSc.IntType)
 
@@ -162,17 +181,18 @@ class J2Field:
         q = (cells[:, None] * pts.per_cell + np.arange(pts.per_cell)).reshape(-1)
         # -(C_alg - C) = a P_dev + b n n with a = 2 mu beta_t >= 0 and b = 2 mu (beta_n - beta_t) >= 0
         # (beta_t = 2 mu dgamma / |s_tr| = 2 mu (|s_tr| - R) / (D |s_tr|) < 2 mu / D = beta_n): with P_dev
-        # symmetric and idempotent, V_q B^T (a P_dev + b n n) B = W_q^T W_q for the 5 rows W_q = (sqrt(V a) P_dev B,
+        # symmetric and idempotent, V_q B^T (a P_dev + b n n) B = W_q^T W_q for the m + 1 rows W_q = (sqrt(V a) P_dev B,
         # sqrt(V b) n^T B), and a cell's sum over its points is one product of its stacked rows
         w = (scale * 2.0 * self.law.lame_mu) * pts.volumes[q]
         sa = np.sqrt(w * res.beta_t[q])
         sb = np.sqrt(np.maximum(w * (res.beta_n[q] - res.beta_t[q]), 0.0))
-        B = self._B[cells].reshape(-1, 4, ndofs)
-        W = np.empty((q.size, 5, ndofs))
-        np.matmul(j2.P_DEV, B, out=W[:, :4])
-        W[:, :4] *= sa[:, None, None]
-        np.matmul((res.normal[q] * sb[:, None])[:, None, :], B, out=W[:, 4:])
-        W = W.reshape(cells.size, 5 * pts.per_cell, ndofs)
+        m = self.m
+        B = self._B[cells].reshape(-1, m, ndofs)
+        W = np.empty((q.size, m + 1, ndofs))
+        np.matmul(j2.deviatoric_projector(m), B, out=W[:, :m])
+        W[:, :m] *= sa[:, None, None]
+        np.matmul((res.normal[q] * sb[:, None])[:, None, :], B, out=W[:, m:])
+        W = W.reshape(cells.size, (m + 1) * pts.per_cell, ndofs)
         K = np.matmul(W.transpose(0, 2, 1), W)
         np.negative(K, out=K)
         return self._cell_dofs[cells], K
@@ -180,7 +200,7 @@ class J2Field:
     def set_elastic_tangent(self) -> None:
         """C at every point into the tangent's quadrature function (the Jacobian form is then the elastic
         one; `tangent_correction` gives the difference at a yielding state). Local."""
-        self.tangent_q.x.array.reshape(-1, 16)[self._rows44] = j2.elastic_tangent(self.law).reshape(16)
+        self.tangent_q.x.array.reshape(-1, self.m**2)[self._rows44] = j2.elastic_tangent(self.law, self.m).reshape(-1)
 
     def incremental_potential(self) -> float:
         """W = int omega dV (J) of the last update, this rank's points: the step's incremental potential of the
@@ -199,7 +219,7 @@ class J2Field:
                       viscosity: tuple[float, float] | None, c_visc: fem.Constant | None) -> fem.Form:
         """c_tangent K_t (+ c_mass M consistent) (+ c_visc D) as one form."""
         V = self.V
-        kin = Axisymmetric(V.mesh)
+        kin = self.kin
         a = c_tangent * self._tangent_integrand
         du, w = ufl.TrialFunction(V), ufl.TestFunction(V)
         dx = kin.measure(quadrature_degree(V.element.basix_element.degree))
@@ -265,7 +285,7 @@ class J2Field:
         self.eps_p[:] = arrays["eps_p"]
         self.alpha[:] = arrays["alpha"]
         self.stress[:] = arrays["stress"]
-        self.sigma_q.x.array.reshape(-1, 4)[self._rows4] = self.stress
+        self.sigma_q.x.array.reshape(-1, self.m)[self._rows4] = self.stress
 
     def destroy(self) -> None:
         self.f_int.destroy()

@@ -13,7 +13,9 @@ the bound x_i >= l_i = -phi0_i with the multiplier c lambda_i = R_i: a complemen
 solved by a semismooth Newton (primal-dual active set) method (Hintermueller, Ito and Kunisch 2002): each
 iteration takes the active set A = {i : R_i - d_i (x_i - l_i) > 0} (d_i = J_ii puts both terms in force
 units), fixes x_i = l_i on A and solves J dx = -R on the others with the Jacobian J = M + h/2 D + h^2/4 K_t of
-the consistent tangent (physics/plasticity.py), by LU (options prefix `newton_`: -newton_ksp_type,
+the consistent tangent (physics/plasticity.py), by LU on the meridian plane and by CG + GAMG with the six
+rigid-body modes as near-nullspace on a 3D ball (J is symmetric positive definite with A eliminated: the
+consistent tangent of the radial return is symmetric; options prefix `newton_`: -newton_ksp_type,
 -newton_pc_type...). It stops when the active set is the one of the last iteration, the residual off it is
 below newton.tol of the Hertz peak force, the multipliers are nonnegative and no free candidate is below its
 bound; the elastic problem (a linear one with an active set) then takes as many iterations as the contact set
@@ -43,6 +45,8 @@ from petsc4py import PETSc
 from ..errors import SolverError
 from .ksp import REDUNDANT_DIRECT_MAX_DOFS, check_ksp
 from .linear import StepResult
+
+THREE_D_RTOL = 1e-9  # the CG tolerance of a 3D Newton direction, relative to its right-hand side
 
 
 class BodyNewton:
@@ -195,7 +199,7 @@ class BodyNewton:
     def restore_internal_force(self) -> None:
         """f_int^k of a resumed run, from the restored stress (or K u). Collective."""
         if self.field is not None:
-            self.field.sigma_q.x.array.reshape(-1, 4)[self.field._rows4] = self.field.stress
+            self.field.sigma_q.x.array.reshape(-1, self.field.m)[self.field._rows4] = self.field.stress
             self.field.internal_force().copy(self.f_int_old)
         else:
             self.body.K.mult(self.scheme.u, self.f_int_old)
@@ -233,6 +237,8 @@ class NewtonStep:
             raise ValueError("the Newton step needs the floor body exactly when the floor is deformable")
         self.parts = [BodyNewton(b, timers) for b in bodies]
         ball = self.parts[0]
+        self.three_d = ball.body.V.mesh.topology.dim == 3
+        self.nullspace = None
         self.scheme = ball.scheme
         self.c = ball.scheme.c
         cand = pair.cand
@@ -260,6 +266,15 @@ class NewtonStep:
         diag.destroy()
         self.J_elastic = self.S_z.duplicate()
         self.J_elastic.setOption(PETSc.Mat.Option.KEEP_NONZERO_PATTERN, True)
+        if self.three_d:  # GAMG's near-nullspace: the rigid-body modes of the ball
+            from .active_set import rigid_body_modes
+
+            if self.two:
+                raise ValueError("the 3D Newton step takes the ball against the rigid plane only")
+            self.nullspace = rigid_body_modes(ball.body.V)
+            for mat in (self.S_z, self.J_elastic):
+                mat.setBlockSize(3)
+                mat.setNearNullSpace(self.nullspace)
         self.J_z = None  # the tangent in z (two bodies: T^T J T)
         self._elastic_key = None
         self._tangent_key = None
@@ -391,6 +406,20 @@ class NewtonStep:
     def _make_ksp(self, scope) -> PETSc.KSP:
         ksp = PETSc.KSP().create(self.comm)
         ksp.setOptionsPrefix("newton_")
+        if self.three_d:
+            # CG + smoothed-aggregation GAMG with Chebyshev/Jacobi smoothing, as the 3D elastic step
+            # (solve/active_set.py); the Newton iteration measures its own residual, so the inexact direction
+            # costs at most an iteration: rtol 1e-9 of the direction's right-hand side
+            ksp.setType("cg")
+            ksp.getPC().setType("gamg")
+            for key, value in (("pc_gamg_type", "agg"), ("mg_levels_ksp_type", "chebyshev"),
+                               ("mg_levels_pc_type", "jacobi"), ("pc_gamg_coarse_eq_limit", 1000),
+                               ("pc_gamg_agg_nsmooths", 0)):
+                scope.set_default(f"newton_{key}", value)
+            ksp.setTolerances(rtol=THREE_D_RTOL, atol=0.0, max_it=2000)
+            ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
+            ksp.setFromOptions()
+            return ksp
         ksp.setType("preonly")
         pc = ksp.getPC()
         if self.comm.size > 1 and self.S_z.getSize()[0] <= REDUNDANT_DIRECT_MAX_DOFS \
@@ -438,6 +467,8 @@ class NewtonStep:
         else:
             if self._tangent_stale or tangent_changed or pinned:
                 J = self._tangent()  # a fresh tangent: assemble, eliminate the active set, factorise
+                if self.nullspace is not None:
+                    J.setNearNullSpace(self.nullspace)
                 R.scale(-1.0)
                 J.zeroRowsColumns(rows[active], diag=1.0, x=dz, b=R)
                 self.ksp.setOperators(J)
@@ -564,6 +595,11 @@ class NewtonStep:
         for p in self.parts:
             p.restore_internal_force()
 
+    def describe(self) -> str:
+        """What solves the Newton directions (the run's log)."""
+        return (f"Newton with the contact inside (semismooth), directions by {self.ksp.getType()} + "
+                f"{self.ksp.getPC().getType()}")
+
     @property
     def lcp(self):
         return None
@@ -572,7 +608,7 @@ class NewtonStep:
         for p in self.parts:
             p.destroy()
         objs = [self.ksp, self.ksp_elastic, self.J_elastic, self.J_z, self.z, self.R, self.dz, self._trial,
-                self._grad, self._work]
+                self._grad, self._work, self.nullspace]
         if self.two:
             objs += [self.S_z, self.T, self.c_shift, self._X, self._F, *self._is]
         for obj in objs:

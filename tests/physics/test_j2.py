@@ -519,3 +519,105 @@ def test_trapezoidal_energy_ledger(h, eta):
         np.testing.assert_allclose(lhs, rhs, rtol=0, atol=1e-12 * scale)
         eps, ep, al, s_old, psi_old = eps_new, r.eps_p, r.alpha, r.stress, r.psi
     assert n_plastic > n * steps // 10  # plastic steps were exercised
+
+
+# --- the 3D (Mandel 6-vector) return map ---------------------------------------------------------------------------
+
+
+def random_states_3d(n: int, seed: int, scale: float = 3.0):
+    """Random 3D strains (xx, yy, zz, sqrt2 yz, sqrt2 xz, sqrt2 xy) up to `scale` shear yield strains,
+    deviatoric old plastic strains and alpha_old >= 0."""
+    rng = np.random.default_rng(seed)
+    eps_y = YIELD / (2 * MU)
+    eps = rng.normal(size=(n, 6)) * eps_y * rng.uniform(0.1, scale, size=(n, 1))
+    ep = rng.normal(size=(n, 6)) * 0.5 * eps_y
+    ep[:, :3] -= ep[:, :3].mean(axis=1, keepdims=True)
+    return eps, ep, rng.uniform(0.0, 0.01, size=n)
+
+
+def _embed(m4: np.ndarray) -> np.ndarray:
+    """An axisymmetric Mandel 4-vector (rr, zz, tt, rz) as the 3D one on the meridian plane y = 0, x = r:
+    xx = rr, yy = tt, zz = zz, xz = rz, yz = xy = 0."""
+    out = np.zeros((m4.shape[0], 6))
+    out[:, 0], out[:, 1], out[:, 2], out[:, 4] = m4[:, 0], m4[:, 2], m4[:, 1], m4[:, 3]
+    return out
+
+
+@pytest.mark.parametrize("h,eta", MATERIALS)
+def test_the_3d_return_map_is_the_axisymmetric_one_on_the_meridian_plane(h, eta):
+    """The same tensors written as 4- and 6-vectors give the same stress, plastic strain and alpha: the return
+    map works in invariants, not in a layout. Same operations up to the order of a sum: 1e-15 relative."""
+    eps, ep, al = random_states(300, seed=21, scale=2.0, h=h)
+    ep[:, :3] -= ep[:, :3].mean(axis=1, keepdims=True)  # deviatoric, as the update keeps it
+    mat = material(h, eta)
+    r4 = j2.update(eps, ep, al, mat, DT)
+    r6 = j2.update(_embed(eps), _embed(ep), al, mat, DT)
+    assert 20 < r4.plastic.sum() < 290 and np.array_equal(r4.plastic, r6.plastic)  # both kinds of point
+    scale = np.abs(r4.stress).max()
+    np.testing.assert_allclose(r6.stress, _embed(r4.stress), rtol=0, atol=1e-15 * scale)
+    np.testing.assert_allclose(r6.eps_p, _embed(r4.eps_p), rtol=0, atol=1e-15 * np.abs(r4.eps_p).max())
+    np.testing.assert_allclose(r6.alpha, r4.alpha, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(r6.omega, r4.omega, rtol=1e-13)
+    np.testing.assert_allclose(j2.von_mises(r6.stress), j2.von_mises(r4.stress), rtol=1e-13)
+
+
+def _rotation(seed: int) -> np.ndarray:
+    q, r = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
+    q *= np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else -q
+
+
+def _tensors(m6: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) tensors of Mandel 6-vectors."""
+    t = j2.from_mandel(m6)
+    xx, yy, zz, yz, xz, xy = t.T
+    return np.stack([np.stack([xx, xy, xz], -1), np.stack([xy, yy, yz], -1), np.stack([xz, yz, zz], -1)], -2)
+
+
+def _mandel6(t: np.ndarray) -> np.ndarray:
+    return j2.to_mandel(np.stack([t[:, 0, 0], t[:, 1, 1], t[:, 2, 2], t[:, 1, 2], t[:, 0, 2], t[:, 0, 1]], -1))
+
+
+def test_the_3d_return_map_is_objective():
+    """Isotropy: rotating the strain and the old plastic strain by Q rotates the stress, sigma(Q e Q^T) =
+    Q sigma(e) Q^T, and keeps alpha (1e-13 of the stress scale: round-off of the rotations)."""
+    eps, ep, al = random_states_3d(300, seed=22, scale=0.5)
+    mat = material(20e9, 1e5)
+    q = _rotation(5)
+    rot = lambda m6: _mandel6(q @ _tensors(m6) @ q.T)  # noqa: E731
+    a = j2.update(eps, ep, al, mat, DT)
+    b = j2.update(rot(eps), rot(ep), al, mat, DT)
+    assert 20 < a.plastic.sum() < 290
+    np.testing.assert_allclose(b.stress, rot(a.stress), rtol=0, atol=1e-13 * np.abs(a.stress).max())
+    np.testing.assert_allclose(b.alpha, a.alpha, rtol=1e-12, atol=1e-18)
+
+
+@pytest.mark.parametrize("h,eta", MATERIALS)
+def test_the_3d_consistent_tangent_is_the_derivative_of_the_stress(h, eta):
+    """Central differences of the 6-vector stress (step 1e-8 strain, as the 4-vector test argues: round-off
+    1e-10 |C|, truncation 1e-12 |C|), points kept 1e-3 R from the yield surface; 1e-7 of |C|."""
+    eps, ep, al = random_states_3d(400, seed=23, scale=0.5)
+    radius = math.sqrt(2 / 3) * (YIELD + h * al)
+    trial = j2.update(eps, ep, al, j2.J2Material(LAMBDA, MU, 1e30), DT).stress
+    keep = np.abs(np.linalg.norm(trial @ j2.deviatoric_projector(6), axis=1) - radius) > 1e-3 * radius
+    eps, ep, al = eps[keep], ep[keep], al[keep]
+    mat = material(h, eta)
+    r = j2.update(eps, ep, al, mat, DT)
+    assert r.tangent.shape == (len(eps), 6, 6) and 20 < r.plastic.sum() < len(eps) - 20  # both kinds
+    step = 1e-8
+    fd = np.empty_like(r.tangent)
+    for j in range(6):
+        d = np.zeros(6)
+        d[j] = step
+        fd[:, :, j] = (j2.update(eps + d, ep, al, mat, DT).stress - j2.update(eps - d, ep, al, mat, DT).stress) / (
+            2 * step)
+    c = j2.elastic_tangent(mat, 6)
+    assert np.max(np.abs(fd - r.tangent)) / np.linalg.norm(c) < 1e-7
+    assert np.all(r.tangent[~r.plastic] == c) and np.all(r.tangent == r.tangent.transpose(0, 2, 1))
+
+
+def test_a_mandel_vector_of_another_length_is_refused():
+    with pytest.raises(ValueError, match=r"\(N, 4\) or \(N, 6\)"):
+        j2.update(np.zeros((3, 5)), np.zeros((3, 5)), np.zeros(3), material())
+    with pytest.raises(ValueError, match="4 \\(axisymmetric\\) or 6 \\(3D\\)"):
+        j2.elastic_tangent(material(), 5)

@@ -134,14 +134,15 @@ def test_the_3d_model_refuses_what_it_cannot_do():
     """Each refusal names the key, its value and the way out."""
     cases = {
         'floor.model="elastic"': "floor.model = 'elastic' in 3D",
-        'ball.model="j2"': "ball.model = 'j2' in 3D",
+        'ball.model="j2"\0contact.friction=0.3': "ball.model = 'j2' in 3D",
+        'ball.model="j2"\0solver.step="linear"': "solver.step = 'linear' needs a linear material",
         'contact.scheme="redistributed_newmark"': "contact.scheme = 'redistributed_newmark' in 3D",
         "mesh.degree=2": "mesh.degree = 2 in 3D",
         "stress.enabled=true": "stress.enabled = true in 3D",
     }
     for override, text in cases.items():
         with pytest.raises(SceneError) as info:
-            load_scene("scenes/coarse.toml", ['geometry.kinematics="3d"', override])
+            load_scene("scenes/coarse.toml", ['geometry.kinematics="3d"', *override.split("\0")])
         assert text in str(info.value)
     with pytest.raises(SceneError) as info:
         load_scene("scenes/coarse.toml", ['geometry.symmetry="half"'])
@@ -168,3 +169,34 @@ def test_a_mesh_too_fine_is_refused_before_meshing(tmp_path):
     assert "tetrahedra estimated" in str(info.value) and "mesh.size_contact" in str(info.value)
     assert set(m3.MESH_DIR.glob("ball3d-*")) == before
     assert math.isfinite(m3.estimate_cells(m3.Mesh3DParameters(0.01, 2e-6, 1e-3, 1e-3, 1.6e-3, "quarter")))
+
+
+J2 = ['ball.model="j2"', "ball.yield_strength=2e9"]  # scenes/plastic.toml's steel, at 160 um
+
+
+@pytest.fixture(scope="module")
+def plastic_quarter():
+    return _run(['geometry.kinematics="3d"', *J2])
+
+
+@pytest.mark.parallel
+def test_a_j2_quarter_ball_against_the_axisymmetric_one(plastic_quarter):
+    """The j2 ball in 3D (the 6-component return map in the Newton step, CG + GAMG directions) against the
+    axisymmetric j2 ball of the same scene, and its own ledger.
+
+    Measured (scenes/plastic.toml, 1 rank): at 160 um the quarter against the axisymmetric run, restitution
+    0.8194 / 0.8369 (-2.1 %), permanent dent 9.83 / 9.59 um (+2.4 %), plastic work 19.30 / 17.67 mJ (+9.2 %),
+    plastic zone 1.149 / 1.163 mm^3 (-1.2 %); at 80 um (docs/3d.md) the same within 0.3 %, 0.3 %, 1.0 % and
+    1.0 %: the coarse tetrahedra's one point a cell. Tolerances: the 160 um differences with a 40 % margin.
+    The ledger closes to the CG tolerance, as the elastic 3D run's, and the plastic work is the ledger's."""
+    q, hist, cols = plastic_quarter
+    a, _, _ = _run(J2)
+    assert q["kinematics"] == "3d" and q["step_solver"] == "newton" and a["kinematics"] == "axisymmetric"
+    assert q["restitution"] == pytest.approx(a["restitution"], rel=0.03)
+    assert q["restitution"] < 0.9 < a["restitution"] + 0.1  # the plastic ball keeps a tenth of the energy
+    assert q["permanent_dent"] == pytest.approx(a["permanent_dent"], rel=0.035)
+    assert q["plastic_dissipation"] == pytest.approx(a["plastic_dissipation"], rel=0.13)
+    assert q["plastic_zone_volume"] == pytest.approx(a["plastic_zone_volume"], rel=0.02)  # the whole ball's
+    res = hist[:, cols.index("ledger_residual")]
+    assert np.abs(res).max() <= 1e-8 * q["energy_initial"] and q["energy_max_rel_increase"] <= 1e-10
+    assert hist[-1, cols.index("plastic_work")] == pytest.approx(q["energy_plastic"], rel=1e-12)

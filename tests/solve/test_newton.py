@@ -317,7 +317,8 @@ def _jacobian_against_full_assembly(part) -> tuple[float, float, int]:
     [*J2, "contact.scheme=redistributed"],
     ["contact.scheme=redistributed", "floor.model=j2", "floor.youngs_modulus=70e9", "floor.poisson_ratio=0.33",
      "floor.density=2700", "floor.yield_strength=300e6"],
-], ids=["thesis", "redistributed", "j2-floor"])
+    [*J2, "contact.scheme=redistributed", 'geometry.kinematics="3d"'],
+], ids=["thesis", "redistributed", "j2-floor", "3d-quarter"])
 def test_the_jacobian_on_the_yielding_cells_is_the_full_consistent_tangent(case):
     """BodyNewton.jacobian (the elastic Jacobian plus c (K_t - K) of the yielding cells, added over their local
     dofs with the Dirichlet rows and columns left out) equals the consistent tangent assembled over the whole
@@ -327,7 +328,8 @@ def test_the_jacobian_on_the_yielding_cells_is_the_full_consistent_tangent(case)
     yields nearly everywhere, so that on 2 ranks yielding cells touch the ghost dofs of the partition
     boundary (the contact zone is on one rank). Frobenius norms relative to |J| without the Dirichlet rows:
     the difference to 1e-12 of it and 1e-10 of the plastic part |J_full - J_elastic|, which is > 1e-4 (the
-    check sees the correction). Measured on 1 and 2 ranks: differences 4e-19 to 1e-18 at the predictor
+    check sees the correction). The 3D quarter ball (Mandel 6-vectors, one point a tetrahedron, the symmetry
+    planes' Dirichlet rows) likewise. Measured on 1 and 2 ranks: differences 4e-19 to 1e-18 at the predictor
     (plastic parts 4e-4 to 1.3e-3), 1.5e-16 to 2.6e-16 at the random field (plastic parts 0.12 to 0.48, 4110 to
     4196 points yielding, 140 to 224 ghost dofs in yielding cells on 2 ranks)."""
     with simulation(*case) as sim:

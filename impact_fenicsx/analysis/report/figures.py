@@ -379,17 +379,54 @@ def fig_hysteresis(run: RunData, path: Path) -> None:
     _save(plt, fig, path)
 
 
+def meridian_points(run: RunData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The quadrature points of plastic_snapshots.npz on the meridian plane: (r, z, index of the points kept).
+    On the axisymmetric model every point; on a 3D quarter ball (a normal impact, whose fields are
+    axisymmetric) every point at r = sqrt(x^2 + y^2); on a half or full 3D ball the slab |y| < half the contact
+    mesh size about the plane of incidence y = 0, at r = x (signed: the plane's two sides)."""
+    c = run.plastic["coordinates"]
+    if c.shape[1] == 2:
+        return c[:, 0], c[:, 1], np.arange(c.shape[0])
+    if run.summary.get("symmetry") == "quarter":
+        return np.hypot(c[:, 0], c[:, 1]), c[:, 2], np.arange(c.shape[0])
+    slab = 0.5 * float((run.scene.get("mesh") or {}).get("size_contact") or 1e-3 * run.radius)
+    keep = np.flatnonzero(np.abs(c[:, 1]) < slab)
+    return c[keep, 0], c[keep, 2], keep
+
+
+def meridian_stress(run: RunData, sigma: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """The residual stress (tensor components) of the points `keep` as the meridian plane's (rr, zz, tt, rz), Pa:
+    as stored on the axisymmetric model; from the 3D (xx, yy, zz, yz, xz, xy) rotated to the cylindrical axes at
+    each point's azimuth (sigma_rr = n.sigma.n with n = (cos, sin, 0), sigma_tt with (-sin, cos, 0))."""
+    sigma = sigma[keep]
+    if sigma.shape[1] == 4:
+        return sigma
+    c = run.plastic["coordinates"][keep]
+    phi = np.arctan2(c[:, 1], c[:, 0])
+    cs, sn = np.cos(phi), np.sin(phi)
+    xx, yy, zz, yz, xz, xy = sigma.T
+    rr = xx * cs**2 + yy * sn**2 + 2.0 * xy * sn * cs
+    tt = xx * sn**2 + yy * cs**2 - 2.0 * xy * sn * cs
+    rz = xz * cs + yz * sn
+    return np.column_stack([rr, zz, tt, rz])
+
+
 def _mirrored(run: RunData, window: float):
     """Quadrature points within 1.3 window of the contact point, mirrored to r < 0 so that the triangulation
-    spans the axis: (Triangulation in mm, index of the points kept, doubled)."""
+    spans the axis (a 3D half or full ball's plane of incidence has both sides already): (Triangulation in mm,
+    index of the points kept)."""
     import matplotlib.tri as mtri
 
-    c = run.plastic["coordinates"]
-    r, depth = c[:, 0], c[:, 1] + run.radius  # the ball's centre at the origin, its pole at z = -R
+    r_all, z, keep = meridian_points(run)
+    depth_all = z + run.radius  # the ball's centre at the origin, its pole at z = -R
+    if run.plastic["coordinates"].shape[1] == 3 and run.summary.get("symmetry") != "quarter":
+        near = np.flatnonzero((np.abs(r_all) < 1.3 * window) & (depth_all < 1.3 * window))
+        return mtri.Triangulation(r_all[near] * 1e3, depth_all[near] * 1e3), keep[near]
+    r, depth = r_all, depth_all
     near = np.flatnonzero((r < 1.3 * window) & (depth < 1.3 * window))
     tri = mtri.Triangulation(np.concatenate([-r[near], r[near]]) * 1e3,
                              np.concatenate([depth[near], depth[near]]) * 1e3)
-    return tri, np.concatenate([near, near])
+    return tri, np.concatenate([keep[near], keep[near]])
 
 
 def _plastic_window(run: RunData) -> float:
@@ -472,7 +509,7 @@ def fig_residual_stress(run: RunData, path: Path) -> None:
     p = run.plastic
     win = _plastic_window(run)
     tri, idx = _mirrored(run, win)
-    sig = p["residual_stress"][idx]  # (rr, zz, tt, rz), Pa
+    sig = meridian_stress(run, p["residual_stress"], idx)  # (rr, zz, tt, rz), Pa
     alpha = p["final_alpha"][idx]
     fields = [("von Mises", von_mises(sig) / 1e9, "viridis"), ("radial sigma_rr", sig[:, 0] / 1e9, "RdBu_r"),
               ("hoop sigma_tt", sig[:, 2] / 1e9, "RdBu_r")]
