@@ -130,7 +130,7 @@ def test_a_truncated_rank_file_is_named_on_every_rank(copy):
     same error naming it (no rank waits for another), before any state is touched."""
     name = f"rank{COMM.size - 1}.npz"
     path = copy / "checkpoint" / name
-    size = path.stat().st_size
+    size = COMM.bcast(path.stat().st_size if COMM.rank == 0 else None)  # rank 0's size, taken before it cuts
     _on_rank0(lambda: path.write_bytes(path.read_bytes()[: size // 2]))
     with pytest.raises(CheckpointError, match=rf"{name} has {size // 2} bytes, the checkpoint wrote {size}"):
         _resume(copy)
