@@ -246,12 +246,12 @@ class NewtonStep:
         if self.two:
             self._setup_two_bodies()
             self._lb_cand = np.zeros(cand.local_dofs.size)  # z_i = g_i >= 0
-            self._global_rows = (cand.local_dofs + self._z_lo).astype(PETSc.IntType)
+            self._row_offset = self._z_lo  # local index + offset = global row of z
             self.S_z = self._combined_jacobian([p.S_aij for p in self.parts])
         else:
             self._lb_cand = -pair.phi0[cand.slots]  # x_i >= -phi0_i
             lo, _ = ball.scheme.u.getOwnershipRange()
-            self._global_rows = (cand.local_dofs + lo).astype(PETSc.IntType)
+            self._row_offset = lo
             self.S_z = ball.S_aij
         self.z = self.S_z.createVecRight()
         self.R = self.z.duplicate()
@@ -295,6 +295,29 @@ class NewtonStep:
         self.gaps = np.zeros(n)
         self._lam_local = np.zeros(n)
         self.iterations = 0
+        self._ksp_its = 0
+        # Coulomb friction (3D, rigid plane): the held tangential dofs, the slip loads, the state per candidate
+        self.friction = float(getattr(scene.contact, "friction", 0.0))
+        self._stick_idx = self._stick_val = self._load_idx = self._load_val = None
+        self.stick = np.zeros(n, dtype=bool)
+        self.t_force = np.zeros((n, 2))  # N, the friction forces on the ball (x, y)
+        self.uzawa_steps = 0  # steps the friction finished by the projection
+        self.friction_iterations = 0
+        self.pair_weights = None  # the candidates' lumped areas (m^2), for the stick fraction
+        self._friction_result = (0.0, None, 0.0)
+        if self.friction > 0.0:
+            if not self.three_d or self.two:
+                raise ValueError("friction in the Newton step is built for the 3D ball on the rigid plane")
+            # c_i = J_ii / c (N/m) against slip of the node's free tangential dofs (a symmetry plane's dof is a
+            # Dirichlet row: left out, and its slip and force are zero)
+            diag = self.S_z.getDiagonal()
+            free = np.ones(diag.getLocalSize())
+            for bc in ball.body.bcs:
+                owned = bc.dof_indices()[0]
+                free[owned[owned < free.size]] = 0.0
+            self._t_free = (self._gather_t(free)[:, :2] > 0.5).astype(float)
+            self._c_slip = (self._gather_t(diag.array_r)[:, :2] * self._t_free).max(axis=1) / self.c
+            diag.destroy()
 
     # -- two bodies: the combined unknowns z and x = T z + c ------------------------------------------
     def _setup_two_bodies(self) -> None:
@@ -367,7 +390,9 @@ class NewtonStep:
         self._set_trial(z)
         for p in self.parts:
             p.evaluate()
-        local = np.concatenate([p.merit_terms() for p in self.parts] + [[float(any(p.yielding() for p in self.parts))]])
+        loads = [-float(np.dot(self._load_val, z.array_r[self._load_idx]))] if self._load_idx is not None else []
+        local = np.concatenate([p.merit_terms() for p in self.parts] + [loads]
+                               + [[float(any(p.yielding() for p in self.parts))]])
         total = np.zeros_like(local)
         self.comm.Allreduce(local, total, op=MPI.SUM)
         self._yield_now = bool(total[-1] > 0.0)
@@ -375,9 +400,12 @@ class NewtonStep:
         return float(terms.sum()), float(np.abs(terms).sum())
 
     def _residual(self, R: PETSc.Vec) -> None:
-        """R = the residual in z (after _evaluate): R(x), or T^T R(x)."""
+        """R = the residual in z (after _evaluate): R(x), or T^T R(x); less c T at the slipping nodes'
+        tangential dofs with friction (their slip forces T as loads)."""
         if not self.two:
             self.parts[0].residual(R)
+            if self._load_idx is not None and self._load_idx.size:
+                R.array[self._load_idx] -= self._load_val
             return
         ball, floor = self.parts
         ball.residual(ball._work)
@@ -437,16 +465,25 @@ class NewtonStep:
         return ksp
 
     # -- the Newton direction ----------------------------------------------------------------------------
+    def _pins(self, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The unknowns held at a value in this iteration (local indices, values): the active candidates'
+        vertical dofs at their bound, and with friction the sticking nodes' tangential dofs at zero slip."""
+        on = self._cand_dofs[active]
+        if self._stick_idx is None:
+            return on, self._lb_cand[active]
+        return np.concatenate([on, self._stick_idx]), np.concatenate([self._lb_cand[active], self._stick_val])
+
     def _direction(self, active: np.ndarray, z: PETSc.Vec, R: PETSc.Vec, dz: PETSc.Vec, where: str) -> int:
-        """dz_i = l_i - z_i on the active set A, J dz = -R on the other unknowns (R is overwritten). When no
-        point yields, J is the constant elastic Jacobian, whose factorisation (with A eliminated) is kept while
-        A does not change; otherwise the tangent is assembled and factorised, and kept (a chord step) while it
-        contracts the residual fast enough and A stays. Returns the KSP iterations. Collective."""
-        dofs, rows = self._cand_dofs, self._global_rows
-        on = dofs[active]
+        """dz_i = l_i - z_i on the pinned unknowns P (the active set A, and the sticking tangential dofs),
+        J dz = -R on the others (R is overwritten). When no point yields, J is the constant elastic Jacobian,
+        whose factorisation (with P eliminated) is kept while P does not change; otherwise the tangent is
+        assembled and factorised, and kept (a chord step) while it contracts the residual fast enough and P
+        stays. Returns the KSP iterations. Collective."""
+        on, values = self._pins(active)
+        rows = (on + self._row_offset).astype(PETSc.IntType)
         dz.set(0.0)
-        dz.array[on] = self._lb_cand[active] - z.array_r[on]
-        key = active.tobytes()
+        dz.array[on] = values - z.array_r[on]
+        key = on.tobytes()
         pinned_here = bool(np.any(dz.array_r[on] != 0.0))
         agreed = self.comm.allreduce(np.array([float(key != self._elastic_key), float(key != self._tangent_key),
                                                float(pinned_here)]), op=MPI.SUM)
@@ -454,7 +491,7 @@ class NewtonStep:
         if not self._yielding():
             if elastic_changed:
                 self.S_z.copy(self.J_elastic, PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-                self.J_elastic.zeroRowsColumns(rows[active], diag=1.0)
+                self.J_elastic.zeroRowsColumns(rows, diag=1.0)
                 self.ksp_elastic.setOperators(self.J_elastic)  # factorised at the next solve
                 self.elastic_factorisations += 1
             self._elastic_key = key
@@ -470,7 +507,7 @@ class NewtonStep:
                 if self.nullspace is not None:
                     J.setNearNullSpace(self.nullspace)
                 R.scale(-1.0)
-                J.zeroRowsColumns(rows[active], diag=1.0, x=dz, b=R)
+                J.zeroRowsColumns(rows, diag=1.0, x=dz, b=R)
                 self.ksp.setOperators(J)
                 self.tangent_factorisations += 1
                 self._tangent_key = key
@@ -507,18 +544,27 @@ class NewtonStep:
 
     def advance(self, k: int, t: float, lam: np.ndarray, g: np.ndarray) -> StepResult:
         """Step k (to time t) from the forces lam and gaps g of step k-1. Collective."""
-        s = self.scheme
-        z, R, dz, zt = self.z, self.R, self.dz, self._trial
-        cand = self.pair.cand
-        dofs, lb = self._cand_dofs, self._lb_cand
-        self._predictor(z, lam)
+        self._predictor(self.z, lam)
         # a lagged tangent never crosses steps: a resumed run (which cannot restore a factorisation) then
         # takes the same iterations as the uninterrupted one
         self._tangent_stale = True
+        self._ksp_its = 0
+        if self.friction > 0.0:
+            its, active, Ri = self._friction_iterations(k, t)
+        else:
+            its, active, Ri = self._newton(k, t)
+        return self._accept(its, active, Ri, g)
+
+    def _newton(self, k: int, t: float) -> tuple[int, np.ndarray, np.ndarray]:
+        """The semismooth Newton iterations of the step from self.z, with the sticking tangential dofs held
+        (self._stick_idx) and the slip forces as loads (self._load_idx): (the iterations, this rank's active
+        candidates, their residuals R_i = c lambda_i). Collective."""
+        s = self.scheme
+        z, R, dz, zt = self.z, self.R, self.dz, self._trial
+        dofs, lb = self._cand_dofs, self._lb_cand
         atol = self.tol * self.c * self.force_scale
         active_prev = None
         rnorm_prev = np.inf
-        ksp_its = 0
         pi, _ = self._evaluate(z)
         for it in range(1, self.max_it + 1):
             self._residual(R)
@@ -526,10 +572,10 @@ class NewtonStep:
             gap = z.array_r[dofs] - lb
             active = Ri - self._d_cand * gap > 0.0
             # converged: the same active set as last time, small residual off it, admissible multipliers
-            # the residual off the active set, summed over those rows (|R|^2 - |R_A|^2 would lose it to rounding:
-            # sqrt(eps) |R_A| is above newton.tol when the contact forces are large)
+            # the residual off the pinned unknowns, summed over those rows (|R|^2 - |R_A|^2 would lose it to
+            # rounding: sqrt(eps) |R_A| is above newton.tol when the contact forces are large)
             Rf = R.array_r.copy()
-            Rf[dofs[active]] = 0.0
+            Rf[self._pins(active)[0]] = 0.0
             r2 = float(np.dot(Rf, Rf))
             bad = np.count_nonzero(active & (Ri < -atol)) + np.count_nonzero(~active & (gap < -1e-12 * self.length))
             changed = active_prev is None or not np.array_equal(active, active_prev)
@@ -539,21 +585,23 @@ class NewtonStep:
             if self.trace is not None:
                 self.trace.append((k, it, rnorm / (self.c * self.force_scale), int(flags[0]), int(flags[1])))
             if it > 1 and flags[0] == 0 and flags[1] == 0 and rnorm <= atol:
-                break
+                self.iterations += it - 1
+                return it - 1, active, Ri.copy()
             if it > 1 and rnorm > self.CHORD_CONTRACTION * rnorm_prev:
                 self._tangent_stale = True  # the lagged tangent converges too slowly: a fresh one next
             rnorm_prev = rnorm
             active_prev = active.copy()
             R.copy(self._grad)
-            ksp_its += self._direction(active, z, R, dz, f"Newton iteration {it} of step {k} (t = {t:.4e} s)")
+            self._ksp_its += self._direction(active, z, R, dz, f"Newton iteration {it} of step {k} (t = {t:.4e} s)")
             # backtracking (Armijo) on the potential, the trial point kept inside the bounds
             slope = self._grad.dot(dz)
             step = 1.0
+            on, values = self._pins(active)
             for _ in range(12):
                 zt.waxpy(step, dz, z)
                 zta = zt.array
                 zta[dofs] = np.maximum(zta[dofs], lb)
-                zta[dofs[active]] = lb[active]  # exactly on the bound (z + (l - z) need not round to l)
+                zta[on] = values  # exactly on the bound (z + (l - z) need not round to l)
                 pi_t, scale = self._evaluate(zt)
                 # near the solution the decrease falls below the potential's round-off (its terms cancel):
                 # there the full Newton step is taken
@@ -563,16 +611,18 @@ class NewtonStep:
             self.line_search_cuts += step < 1.0
             zt.copy(z)
             pi = pi_t
-        else:
-            raise SolverError(
-                f"Newton ({s.name} scheme) did not converge at step {k} (t = {t:.4e} s, dt = {s.h:.3e} s) in "
-                f"newton.max_it = {self.max_it} iterations: residual {rnorm / (self.c * self.force_scale):.3e} "
-                f"of the reference force (tolerance {self.tol:g}), active set changed in the last iteration: "
-                f"{bool(flags[0])}, inadmissible contact values: {int(flags[1])}. Likely cure: a smaller time.dt "
-                "(fewer points yielding and fewer contact changes in one step), more newton.max_it, or a looser "
-                "newton.tol")
-        # the state is that of the last trial point, z: contact forces (the bound multipliers lambda_i = R_i / c
-        # on the active set) and gaps
+        raise SolverError(
+            f"Newton ({s.name} scheme) did not converge at step {k} (t = {t:.4e} s, dt = {s.h:.3e} s) in "
+            f"newton.max_it = {self.max_it} iterations: residual {rnorm / (self.c * self.force_scale):.3e} "
+            f"of the reference force (tolerance {self.tol:g}), active set changed in the last iteration: "
+            f"{bool(flags[0])}, inadmissible contact values: {int(flags[1])}. Likely cure: a smaller time.dt "
+            "(fewer points yielding and fewer contact changes in one step), more newton.max_it, or a looser "
+            "newton.tol")
+
+    def _accept(self, its: int, active: np.ndarray, Ri: np.ndarray, g: np.ndarray) -> StepResult:
+        """The state of the last trial point z: contact forces (the bound multipliers lambda_i = R_i / c on the
+        active set), gaps, the plastic work; the step's result. Collective."""
+        cand = self.pair.cand
         self._lam_local[:] = 0.0
         self._lam_local[cand.slots] = np.where(active, np.maximum(Ri, 0.0), 0.0) / self.c
         self.comm.Allreduce(self._lam_local, self.lam, op=MPI.SUM)
@@ -581,14 +631,142 @@ class NewtonStep:
         if self.two:
             self.gaps += self.pair.surface.gaps_from(self.parts[1].x.array_r, self._lam_local)
         self.gaps += self.pair.phi0
-        result = StepResult(self.lam, self.gaps, newton_iterations=it - 1, ksp_iterations=ksp_its)
+        result = StepResult(self.lam, self.gaps, newton_iterations=its, ksp_iterations=self._ksp_its)
         result.contact_work = float(self.lam @ (self.gaps - g))  # lambda^{k+1} . (g^{k+1} - g^k) = -lambda . g^k
+        if self.friction > 0.0:
+            f = self._friction_result
+            result.friction_work, result.tangential_force, result.stick_fraction = f
         works = self.comm.allreduce(np.array([p.commit() for p in self.parts]), op=MPI.SUM)
         result.plastic_work = float(works[0])
         if self.two:
             result.floor_plastic_work = float(works[1])
-        self.iterations += it - 1
         return result
+
+    # -- Coulomb friction around the Newton iterations (3D, rigid plane) --------------------------------------
+    def _set_friction(self, stick: np.ndarray, slip_force: np.ndarray, u_t: np.ndarray) -> None:
+        """Hold the tangential dofs of the sticking candidates (all-rank mask) at zero slip, x_t = u_t^k, and load
+        the others' with their slip forces (N, the ball's): R(x) = c (C^T lambda + T). Local."""
+        slots, dofs = self.pair.cand.slots, self._cand_dofs
+        st = stick[slots]
+        self._stick_idx = np.concatenate([dofs[st] - 2, dofs[st] - 1])
+        self._stick_val = np.concatenate([u_t[slots[st], 0], u_t[slots[st], 1]])
+        sl = ~st & np.any(slip_force[slots] != 0.0, axis=1)
+        self._load_idx = np.concatenate([dofs[sl] - 2, dofs[sl] - 1])
+        self._load_val = self.c * np.concatenate([slip_force[slots[sl], 0], slip_force[slots[sl], 1]])
+
+    def _gather_t(self, local: np.ndarray) -> np.ndarray:
+        """(n, 3) x, y, z values of a local dof array at the candidates, on every rank. Collective."""
+        buf = np.zeros((self.pair.cand.n, 3))
+        slots, dofs = self.pair.cand.slots, self._cand_dofs
+        for c in range(3):
+            buf[slots, c] = local[dofs - 2 + c]
+        out = np.zeros_like(buf)
+        self.comm.Allreduce(buf, out, op=MPI.SUM)
+        return out
+
+    def _friction_iterations(self, k: int, t: float) -> tuple[int, np.ndarray, np.ndarray]:
+        """The step with Coulomb friction: Newton (the normal contact and the material inside it) for fixed
+        stick/slip sets and slip forces, around it the classification of the contact nodes by the
+        Alart-Curnier point q = t - c_i s (the frictional active set of solve/active_set.py: c_i = J_ii / c the
+        node's stiffness against slip, s = x_t - u_t^k its slip over the step, t its friction force) and the
+        Tresca fixed point t = mu lambda q / |q| of the slipping nodes, Anderson-accelerated; a stick-slip
+        cycle or a crawl ends in the projection t <- proj_disk(t - rho c s) with every contact node loaded
+        (rho quartered where its change stops falling). Converged when the sets repeat and the slip forces
+        move by less than FRICTION_TOL of the largest mu lambda. Collective."""
+        from .active_set import ANDERSON_DEPTH, FRICTION_TOL, STALL_RATE, STALLS_TO_PROJECTION, UZAWA_STEP, _anderson
+
+        n, mu_f, c = self.pair.cand.n, self.friction, self.c
+        u_t = self._gather_t(self.scheme.u.array_r)[:, :2].copy()  # m, the candidates' tangential u^k
+        v_t = self._gather_t(self.scheme.v.array_r)[:, :2]
+        lam_prev = self.lam.copy()
+        speed = np.linalg.norm(v_t, axis=1)
+        in_contact = lam_prev > 0.0
+        stick = in_contact & (self.stick | (speed == 0.0))
+        direction = np.where(speed[:, None] > 0.0, v_t / np.where(speed > 0.0, speed, 1.0)[:, None], 0.0)
+        slip_force = np.where((in_contact & ~stick)[:, None],
+                              np.where(np.linalg.norm(self.t_force, axis=1)[:, None] > 0.0, self.t_force,
+                                       -mu_f * lam_prev[:, None] * direction), 0.0)
+        history: list[tuple[np.ndarray, np.ndarray]] = []
+        seen: set[bytes] = set()
+        uzawa, rho, previous, stalls = False, UZAWA_STEP, np.inf, 0
+        total = 0
+        for outer in range(1, self.max_it + 1):
+            self._set_friction(stick, slip_force, u_t)
+            its, active, Ri = self._newton(k, t)
+            total += its
+            self._lam_local[:] = 0.0
+            self._lam_local[self.pair.cand.slots] = np.where(active, np.maximum(Ri, 0.0), 0.0) / c
+            lam = np.zeros(n)
+            self.comm.Allreduce(self._lam_local, lam, op=MPI.SUM)
+            self._residual(self.R)  # the residual at z with the loads: R_t / c = the stick nodes' reaction
+            react = self._gather_t(self.R.array_r)[:, :2] * self._t_free / c
+            xt = self._gather_t(self.z.array_r)[:, :2]
+            slip = (xt - u_t) * self._t_free  # a symmetry plane's dof does not slip (its force is its mirror's)
+            contact = lam > 0.0
+            t_it = np.where(stick[:, None], react, slip_force)
+            bound = mu_f * lam
+            if uzawa:
+                q = t_it - rho * self._c_slip[:, None] * slip
+                qn = np.linalg.norm(q, axis=1)
+                new_stick = np.zeros(n, dtype=bool)
+                new_force = np.where(contact[:, None], q * np.minimum(1.0, bound / np.where(qn > 0, qn, 1.0))[:, None],
+                                     0.0)
+            else:
+                q = t_it - self._c_slip[:, None] * slip
+                qn = np.linalg.norm(q, axis=1)
+                new_stick = contact & (qn <= bound)
+                new_force = np.where((contact & ~new_stick)[:, None],
+                                     bound[:, None] * q / np.where(qn > 0.0, qn, 1.0)[:, None], 0.0)
+            change = float(np.abs(new_force - slip_force).max(initial=0.0))
+            same = np.array_equal(new_stick, stick) and np.array_equal(contact, in_contact)
+            if same and change <= FRICTION_TOL * max(float(bound.max(initial=0.0)), 1e-300):
+                self.t_force[:] = np.where(contact[:, None], t_it, 0.0)
+                if uzawa:
+                    stick = contact & (np.linalg.norm(self.t_force, axis=1) < (1.0 - 1e-6) * bound)
+                    self.uzawa_steps += 1
+                self.stick[:] = stick
+                self.friction_iterations += outer
+                w = self.pair_weights if self.pair_weights is not None else np.ones(n)
+                area = float(w[contact].sum())
+                self._friction_result = (float(np.sum(self.t_force * slip)),
+                                         np.append(self.t_force.sum(axis=0), 0.0),
+                                         float(w[stick].sum()) / area if area > 0.0 else 0.0)
+                return total, active, Ri
+            rate = 1.0 if uzawa else STALL_RATE
+            stalls = stalls + 1 if (same and change >= rate * previous) else 0
+            previous = change if same else np.inf
+            if uzawa and stalls >= 2:
+                rho, stalls, previous = rho / 4.0, 0, np.inf
+                history.clear()
+            stalled = not uzawa and stalls >= STALLS_TO_PROJECTION
+            if same:
+                history.append((slip_force.ravel().copy(), new_force.ravel().copy()))
+                del history[:-ANDERSON_DEPTH - 1]
+                new_force = _anderson(history).reshape(slip_force.shape)
+            else:
+                history.clear()
+            key = contact.tobytes() + new_stick.tobytes()
+            if stalled or (not uzawa and not same and key in seen):
+                uzawa, stalls, previous = True, 0, np.inf
+                history.clear()
+                t_all = np.where(stick[:, None], t_it, new_force)
+                tn = np.linalg.norm(t_all, axis=1)
+                new_force = np.where(contact[:, None], t_all * np.minimum(1.0, bound / np.where(tn > 0, tn, 1.0))[:, None],
+                                     0.0)
+                new_stick = np.zeros(n, dtype=bool)
+            seen.add(key)
+            stick, slip_force, in_contact = new_stick, new_force * self._t_free, contact
+        raise SolverError(f"Coulomb friction (contact.friction = {mu_f:g}) around the Newton step did not settle "
+                          f"at step {k} (t = {t:.4e} s) in newton.max_it = {self.max_it} friction iterations (last "
+                          f"change of the slip forces {change:.3e} N, {int(contact.sum())} in contact, "
+                          f"{int(stick.sum())} sticking); try a smaller time.dt")
+
+    def restore_contact_state(self, lam: np.ndarray, stick: list, forces: list) -> None:
+        """The friction state of a checkpointed run (empty lists: none); the contact forces come with lam."""
+        self.lam[:] = lam
+        if self.friction > 0.0:
+            self.stick[:] = np.asarray(stick, dtype=bool) if len(stick) else False
+            self.t_force[:] = np.asarray(forces, dtype=float).reshape(-1, 2) if len(forces) else 0.0
 
     def restore_internal_force(self) -> None:
         """f_int^k of every body of a resumed run. Collective."""

@@ -151,6 +151,46 @@ def test_the_onset_of_sliding_settles():
     assert -0.3 < s["psi2"] < 0.3 and s["psi2"] < s["psi1"]
 
 
+FRICTION_KEYS = ("restitution", "restitution_tangential", "rebound_angle_contact", "tangential_impulse",
+                 "friction_dissipation", "max_contact_force")
+
+
+def test_the_newton_step_with_friction_is_the_active_set_step():
+    """The Newton step's friction (solve/newton.py: Newton for fixed stick/slip sets, the frictional active set
+    around it) and the active-set step's (solve/active_set.py: the sets classified inside one loop of linear
+    solves) solve the same discrete problem: on an elastic ball in partial slip (20 deg, mu 0.3) they agree to
+    the solvers' tolerances. Measured: 1.3e-10 (the force) to 1.2e-8 (the contact-point angle, a small
+    difference of two velocities) relative; bound 1e-6."""
+    case = ["ball.angle=20", "contact.friction=0.3"]
+    _, a, _ = _run(case)
+    _, b, hist = _run([*case, 'solver.step="newton"'])
+    assert a["step_solver"] == "active_set" and b["step_solver"] == "newton"
+    stick = hist["stick_fraction"][hist["contact_force"] > 0.0]
+    assert stick.max() > 0.5 and 0.0 < np.median(stick) < 1.0  # sticking and slipping nodes in the contact
+    for key in FRICTION_KEYS:
+        assert b[key] == pytest.approx(a[key], rel=1e-6), key
+
+
+def test_a_j2_ball_slides_by_the_rigid_body_relations():
+    """A yielding ball (j2, Y = 2 GPa: e = 0.904 at V_n = 1 m/s) in gross sliding (60 deg, mu 0.1): the impulse
+    relations hold with the run's own e, whatever the normal contact's history. Measured (time.cfl = 16): e_t
+    +2.0e-5, the tangential impulse -1.6e-4 and the spin gained -0.81 % off them (the elastic ball's -0.52 %:
+    the pressure centre's torque), plastic work 2.65 mJ, the ledger closed to 1.5e-10 of E0. Tolerances: e_t
+    and the impulse 1e-3, the spin 2 %."""
+    scene, s, hist = _run(["ball.angle=60", "contact.friction=0.1", 'ball.model="j2"', "ball.yield_strength=2e9",
+                           "time.cfl=16"])
+    assert s["step_solver"] == "newton" and s["symmetry"] == "half"
+    assert s["restitution"] < 0.95 and s["plastic_dissipation"] > 0.02 * s["energy_initial"]
+    ref = _rigid(scene, s)
+    assert ref["sliding_through"]
+    assert s["restitution_tangential"] == pytest.approx(ref["v_x"] / scene.tangential_speed, rel=1e-3)
+    normal_impulse = s["mass"] * (1.0 + s["restitution"]) * scene.impact_speed
+    assert s["tangential_impulse"] == pytest.approx(-scene.contact.friction * normal_impulse, rel=1e-3)
+    assert s["angular_velocity_final"][1] == pytest.approx(ref["w_y"], rel=2e-2)
+    assert np.abs(hist["ledger_residual"]).max() <= 1e-8 * s["energy_initial"]
+    assert s["energy_max_rel_increase"] <= 1e-9 and s["friction_dissipation"] > 0.0
+
+
 #: The summary keys of an oblique frictional impact that two partitions must give alike.
 RANK_KEYS = ("restitution", "restitution_tangential", "angular_velocity_final", "psi2", "rebound_angle_contact",
              "friction_dissipation", "tangential_impulse", "contact_time", "max_contact_force", "max_indentation")
