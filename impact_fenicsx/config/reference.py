@@ -47,13 +47,16 @@ CONDITIONS = {
     "linear": "linear step",
     "newton": "Newton step",
     "3d": "3D model",
-    "lcp": "linear step or 3D model",
+    "active_set": "active-set step",
+    "lcp": "linear or active-set step",
     "j2": "ball.model = 'j2'",
     "floor": "deformable floor",
     "absorbing": "floor.support = 'absorbing'",
     "floor_j2": "floor.model = 'j2'",
     "impacts": "ball.impacts > 1",
     "friction": "contact.friction > 0",
+    "tangential": "3D model or contact.friction > 0",
+    "friction_axisymmetric": "axisymmetric, contact.friction > 0",
     "stress": "stress.enabled",
     "stress_xdmf": "stress fields in output.fields",
     "xdmf": "output.xdmf",
@@ -68,6 +71,8 @@ CONDITION_NOTES = {
     "linear": "the precomputed linear step: every body elastic and solver.step = 'auto' or 'linear'",
     "newton": "the Newton step: a j2 ball or floor, or solver.step = 'newton'",
     "3d": "geometry.kinematics resolved to '3d' (the active-set step with CG + GAMG; neither linear nor Newton)",
+    "active_set": "the primal-dual active-set step (solve/active_set.py): the 3D model, and the axisymmetric "
+                  "elastic ball with friction (CG + LU there)",
     "floor": "floor.model = 'elastic' or 'j2'",
     "checkpoint": "output.checkpoint_every given (a sweep's cases: every 60 s), or a signal",
 }
@@ -79,7 +84,11 @@ def conditions(scene) -> set[str]:
     floor_j2 = scene.floor.model == "j2"
     newton = scene.solver.step == "newton" or (scene.solver.step == "auto" and (ball_j2 or floor_j2))
     three_d = scene.kinematics == "3d"
-    out = {"always", "3d" if three_d else "newton" if newton else "linear"}
+    friction = scene.contact.friction > 0.0
+    active_set = not newton and (three_d or friction)
+    out = {"always", "3d" if three_d else "newton" if newton else "active_set" if active_set else "linear"}
+    if active_set:
+        out.add("active_set")
     if three_d or not newton:
         out.add("lcp")
     flags = {
@@ -88,7 +97,9 @@ def conditions(scene) -> set[str]:
         "absorbing": scene.floor.deformable and scene.floor.support == "absorbing",
         "floor_j2": floor_j2,
         "impacts": scene.ball.impacts > 1,
-        "friction": scene.contact.friction > 0.0,
+        "friction": friction,
+        "tangential": three_d or friction,
+        "friction_axisymmetric": friction and not three_d,
         "stress": scene.stress.enabled,
         "stress_xdmf": scene.stress.enabled and any(f not in ("displacement", "velocity")
                                                     for f in scene.output.fields),
@@ -175,6 +186,9 @@ HISTORY = (
           "negated)", "friction"),
     Entry("stick_fraction", "1", "share of the contact area (lumped nodal areas) whose nodes stick over the step",
           "friction"),
+    Entry("stick_radius", "m", "the stick radius c of the axisymmetric contact: the outermost sticking loaded node "
+          "plus half a node spacing (the contact radius's rule: c = contact_radius when every loaded node sticks; 0 "
+          "when none does)", "friction_axisymmetric"),
 )
 
 _IMPACT = "the first impact's"
@@ -216,17 +230,17 @@ SUMMARY = (
     Entry("final_time", "s", "time at the end of the run"),
     Entry("end_reason", "", "why the run ended: 'end time', 'no separation' or 'max_steps'"),
     Entry("scheme", "", "the time scheme (contact.scheme)"),
-    Entry("step_solver", "", "'linear', 'newton' or 'active_set' (3D)"),
+    Entry("step_solver", "", "'linear', 'newton' or 'active_set' (3D; axisymmetric with friction)"),
     Entry("contact_solver", "", "the LCP solver ('tao/tron', 'pgs', 'active_set'), 'semismooth_newton', or "
-          "'primal_dual_active_set' (3D)"),
+          "'primal_dual_active_set' (3D; axisymmetric with friction)"),
     Entry("ksp", "", "KSP/PC of the step solve, e.g. 'preonly/lu'"),
     Entry("ksp_iterations", "", "KSP iterations over the run"),
     Entry("delassus_ksp_iterations", "", "KSP iterations of building the Delassus matrix", "linear"),
     Entry("lcp_solves", "", "steps that solved an LCP (a node could touch)", "lcp"),
     Entry("lcp_iterations", "", "LCP (or active-set) iterations over the run", "lcp"),
-    Entry("ksp_iterations_per_solve", "1", "KSP iterations per linear solve", "3d"),
-    Entry("linear_solves", "", "linear solves of the active-set step over the run", "3d"),
-    Entry("pc_setup_wall_time", "s", "wall time of setting up the preconditioner", "3d"),
+    Entry("ksp_iterations_per_solve", "1", "KSP iterations per linear solve", "active_set"),
+    Entry("linear_solves", "", "linear solves of the active-set step over the run", "active_set"),
+    Entry("pc_setup_wall_time", "s", "wall time of setting up the preconditioner", "active_set"),
     Entry("newton_iterations", "", "Newton iterations over the run", "newton"),
     Entry("newton_iterations_per_step", "1", "Newton iterations per step", "newton"),
     Entry("newton_factorisations", "", "factorisations of the step matrix", "newton"),
@@ -245,18 +259,18 @@ SUMMARY = (
     Entry("angular_velocity_final", "rad/s", "the ball's angular velocity about its centre of mass at the end, "
           "[x, y, z]"),
     Entry("inertia_ratio", "1", "the ball's moment of inertia about y over m R^2, of the model's own mass matrix "
-          "(0.4 for a solid sphere; a lumped mass puts mass on the surface nodes)", "3d"),
+          "(0.4 for a solid sphere; a lumped mass puts mass on the surface nodes)", "tangential"),
     Entry("restitution_tangential", "1", "the centre of mass's tangential velocity (x) after over before the "
-          "impact; null without a tangential speed or a separation", "3d"),
+          "impact; null without a tangential speed or a separation", "tangential"),
     Entry("rebound_angle", "deg", "angle of the centre of mass's rebound velocity from the normal (positive along "
-          "+x); null without separation", "3d"),
+          "+x); null without separation", "tangential"),
     Entry("rebound_angle_contact", "deg", "angle of the contact point's rebound velocity v_x' - R w_y' from the "
-          "normal (Chung and Ooi 2011's recoil angle); null without separation", "3d"),
-    Entry("tangential_impulse", "N s", "x component of the friction impulse on the whole ball", "3d"),
-    Entry("friction_dissipation", "J", "energy taken by friction over the run", "3d"),
+          "normal (Chung and Ooi 2011's recoil angle); null without separation", "tangential"),
+    Entry("tangential_impulse", "N s", "x component of the friction impulse on the whole ball", "tangential"),
+    Entry("friction_dissipation", "J", "energy taken by friction over the run", "tangential"),
     Entry("psi1", "1", "Maw, Barber and Fawcett's incidence at the contact point, kappa v_c / (mu V_n), kappa = "
-          "2 (1 - nu) / (2 - nu); null without friction", "3d"),
-    Entry("psi2", "1", "the same at separation, over the incident V_n; null without friction or separation", "3d"),
+          "2 (1 - nu) / (2 - nu); null without friction", "tangential"),
+    Entry("psi2", "1", "the same at separation, over the incident V_n; null without friction or separation", "tangential"),
     Entry("friction_uzawa_steps", "", "steps whose stick-slip active set cycled or stalled and were finished by "
           "the Tresca projection (solve/active_set.py)", "friction"),
     Entry("ranks", "", "MPI ranks of the run"),

@@ -284,7 +284,9 @@ class ContactConfig:
     candidate_factor: float = key(FLOAT, 3.0, ge=1.0, le=100.0, unit="1",
                                   doc="contact candidate nodes out to this many predicted contact radii")
     friction: float = key(FLOAT, 0.0, ge=0.0, le=10.0, unit="1",
-                          doc="Coulomb's friction coefficient mu of the ball on the floor (0: frictionless; 3D)")
+                          doc="Coulomb's friction coefficient mu of the ball on the floor (0: frictionless): the 3D "
+                              "model's, and the axisymmetric one's for the normal impact of an elastic ball on the "
+                              "rigid floor (radial micro-slip)")
     energy_tolerance: float = key(
         FLOAT, 1e-3, gt=0.0, unit="1",
         doc="allowed energy rise, relative to the initial energy, before the run stops as unstable")
@@ -540,7 +542,7 @@ class Scene:
 
 def _motion(v) -> dict:
     """What breaks the symmetries of a scene: an oblique incidence angle (degrees), a spin (rad/s), and friction,
-    which only the 3D model carries so far (absent keys count as zero)."""
+    which the axisymmetric model carries for an elastic ball only (absent keys count as zero)."""
     get = v.get if isinstance(v, dict) else (lambda k, d=None: d)
     angle = get("ball.angle", 0.0) or 0.0
     spin = tuple(get("ball.spin", (0.0, 0.0, 0.0)) or (0.0, 0.0, 0.0))
@@ -560,9 +562,12 @@ def _kinematics_of(values: dict) -> tuple[str, str]:
     if oblique or spinning:
         why = " and ".join(w for w, on in (("an oblique impact", oblique), ("a spin", spinning)) if on)
         return "3d", f"geometry.kinematics = 'auto': {why} is not axisymmetric"
+    if motion["friction"] > 0.0 and values.get("ball.model", "elastic") != "elastic":
+        return "3d", ("geometry.kinematics = 'auto': friction (contact.friction > 0) on a j2 ball has no "
+                      "axisymmetric form (the axisymmetric radial micro-slip is the elastic ball's)")
     if motion["friction"] > 0.0:
-        return "3d", ("geometry.kinematics = 'auto': friction (contact.friction > 0) is modelled in 3D only so far "
-                      "(the axisymmetric radial micro-slip is not built yet)")
+        return "axisymmetric", ("geometry.kinematics = 'auto': a normal impact with friction (contact.friction > 0) "
+                                "stays axisymmetric: radial micro-slip, no spin")
     return "axisymmetric", ("geometry.kinematics = 'auto': a normal impact of a ball of revolution on an "
                             "axisymmetric floor with no spin")
 
@@ -595,7 +600,8 @@ def resolve_symmetry(scene) -> tuple[str | None, str]:
 def _flat(scene) -> dict:
     """The flat "section.key" values that the kinematics depend on."""
     return {"geometry.kinematics": scene.geometry.kinematics, "geometry.symmetry": scene.geometry.symmetry,
-            "ball.angle": scene.ball.angle, "ball.spin": scene.ball.spin, "contact.friction": scene.contact.friction}
+            "ball.angle": scene.ball.angle, "ball.spin": scene.ball.spin, "contact.friction": scene.contact.friction,
+            "ball.model": scene.ball.model}
 
 
 def _symmetry_broken(v) -> str | None:
@@ -652,15 +658,41 @@ def _three_d_rules() -> tuple:
                                 "geometry.kinematics = '3d' or leave geometry.symmetry = 'auto'"))
     rules.append(Rule(("geometry.symmetry",), lambda v: _symmetry_broken(v) is not None,
                       lambda v: _symmetry_broken(v)))
-    rules.append(Rule(("geometry.kinematics", "ball.angle", "ball.spin", "contact.friction"),
+    rules.append(Rule(("geometry.kinematics", "ball.angle", "ball.spin"),
                       lambda v: v["geometry.kinematics"] == "axisymmetric" and (
-                          v["ball.angle"] != 0.0 or any(w != 0.0 for w in v["ball.spin"])
-                          or v["contact.friction"] > 0.0),
-                      lambda v: "geometry.kinematics = 'axisymmetric' models a normal, frictionless impact without "
-                                f"spin, but ball.angle = {fmt(v['ball.angle'])}, ball.spin = "
-                                f"{fmt(list(v['ball.spin']))}, contact.friction = {fmt(v['contact.friction'])}: use "
+                          v["ball.angle"] != 0.0 or any(w != 0.0 for w in v["ball.spin"])),
+                      lambda v: "geometry.kinematics = 'axisymmetric' models a normal impact without spin, but "
+                                f"ball.angle = {fmt(v['ball.angle'])}, ball.spin = {fmt(list(v['ball.spin']))}: use "
                                 "geometry.kinematics = '3d' or 'auto'"))
+    for name, broken, cure in AXISYMMETRIC_FRICTION_REFUSED:
+        rules.append(Rule(("geometry.kinematics", "contact.friction", name),
+                          lambda v, b=broken: (_kinematics_of(v)[0] == "axisymmetric" and v["contact.friction"] > 0.0
+                                               and b(v)),
+                          lambda v, n=name, c=cure: f"{n} = {fmt(v[n])} with contact.friction = "
+                                                    f"{fmt(v['contact.friction'])} in the axisymmetric model "
+                                                    f"({_kinematics_of(v)[1]}): {c}"))
     return tuple(rules)
+
+
+# axisymmetric friction so far: the active-set step of an elastic ball on the rigid plane (solve/active_set.py)
+AXISYMMETRIC_FRICTION_REFUSED = (
+    ("ball.model", lambda v: v["ball.model"] != "elastic",
+     "the axisymmetric friction step is the elastic ball's (the j2 ball has no friction yet): use ball.model = "
+     "'elastic', or contact.friction = 0 for the j2 ball"),
+    ("floor.model", lambda v: v["floor.model"] != "rigid",
+     "friction acts against the rigid floor only so far: use floor.model = 'rigid', or contact.friction = 0 for a "
+     "deformable floor"),
+    ("contact.scheme", lambda v: v["contact.scheme"] == "redistributed_newmark",
+     "the friction step needs an impulse scheme: contact.scheme = 'redistributed' or 'thesis'"),
+    ("contact.operator", lambda v: v["contact.operator"] == "consistent",
+     "the friction step acts on the nodes: contact.operator = 'lumped'"),
+    ("mesh.degree", lambda v: v["mesh.degree"] != 1,
+     "the friction step is built and tested on P1 elements: mesh.degree = 1"),
+    ("ball.impacts", lambda v: v["ball.impacts"] > 1,
+     "the relaunch does not carry the friction state: ball.impacts = 1 with friction"),
+    ("solver.step", lambda v: v["solver.step"] == "newton",
+     "the friction step is its own active-set solver (the Newton step has no friction yet): solver.step = 'auto'"),
+)
 
 
 # ------------------------------------------------------------------------------- cross-key declarations

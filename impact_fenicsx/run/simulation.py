@@ -198,15 +198,20 @@ class ImpactSimulation:
             self.pair, self.weights = build_contact(sc, ball, self.cand, self.timers, floor_surface)
         linear = all(b.material.linear for b in self.bodies)
         self.newton = sc.solver.step == "newton" or (sc.solver.step == "auto" and not linear)
+        # the active-set step: the 3D model (not the Newton step's j2 ball), and the axisymmetric elastic ball with
+        # Coulomb friction on the rigid plane (config/scene.py refuses the rest); frictionless axisymmetric runs
+        # keep the linear or Newton step
+        self.active_set = not self.newton and (self.kinematics == "3d" or sc.contact.friction > 0.0)
         with self.timers.phase("contact_setup"):
-            if self.kinematics == "3d":
+            if self.active_set:
                 from ..solve.active_set import ActiveSetStep
 
                 given = sc._raw.get("solver", {}) if isinstance(sc._raw, dict) else {}
                 defaults = tuple(k for k in ("ksp_type", "pc_type", "rtol") if k not in given)
                 self.solver = ActiveSetStep(self.bodies, self.pair, sc.contact, sc.solver, comm, self.scope,
                                             self.timers, defaults)
-                self._outside = _OutsideNodes(ball, self.cand)
+                if self.kinematics == "3d":
+                    self._outside = _OutsideNodes(ball, self.cand)
                 self.solver.pair_weights = self.weights
             elif self.newton:
                 self.solver = NewtonStep(self.bodies, self.pair, sc, comm, self.scope, self.timers)
@@ -242,7 +247,8 @@ class ImpactSimulation:
             + (("newton_iterations",) if self.newton else ()) \
             + (("floor_kinetic_energy", "floor_elastic_energy") if self.floor is not None else ()) \
             + (("absorbed_energy",) if "absorbed" in dissipated else ()) \
-            + (("tangential_force", "friction_work", "stick_fraction") if self.friction else ())
+            + (("tangential_force", "friction_work", "stick_fraction") if self.friction else ()) \
+            + (("stick_radius",) if self.friction and self.kinematics != "3d" else ())
         # initial state: rigid translation towards the floor, touching it at the south pole
         if self.kinematics == "3d":
             rigid_motion(ball, np.array([sc.tangential_speed, 0.0, -plan.impact_speed]), np.array(sc.ball.spin))
@@ -311,7 +317,7 @@ class ImpactSimulation:
         forces = np.zeros(n) if self._force_scale is not None else st.lam
         scheme_name = ball.scheme.name
         phi0_pole = pair.phi0[0]  # candidate 0 is the south pole, on the axis
-        if self.kinematics == "3d":
+        if self.active_set:
             self.solver.restore_contact_state(st.lam, st.stick, st.friction_forces)
             if self.friction:
                 self.solver.uzawa_steps = st.friction_uzawa_steps
@@ -455,6 +461,8 @@ class ImpactSimulation:
                     row += (ledger.accumulated["absorbed"],)
                 if self.friction:
                     row += (tangential, ledger.accumulated["friction"], res.stick_fraction if active.size else 0.0)
+                    if self.kinematics != "3d":
+                        row += (self._stick_radius(lam_new, radius_edge),)
                 st.history.append(row)
                 if rel > tol_e:
                     raise InstabilityError(
@@ -465,6 +473,12 @@ class ImpactSimulation:
             self.timers.add("time_loop", time.perf_counter() - t_step)
             yield StepReport(k, t, force, int(active.size), radius, separated, forces, st.g, energies,
                              *((self.solver.stick, self.solver.t_force) if self.friction else (None, None)))
+
+    def _stick_radius(self, lam: np.ndarray, radius_edge: np.ndarray) -> float:
+        """The axisymmetric stick radius c (m): the outermost sticking contact node plus half a node spacing (the
+        contact radius's rule, so that c = a when every loaded node sticks); 0 without a sticking node."""
+        sticking = np.flatnonzero(self.solver.stick & (lam > 0.0))
+        return float(radius_edge[sticking[-1]]) if sticking.size else 0.0
 
     def _relaunch(self) -> None:
         """Send the ball back at ball.speed for the next impact on the same spot, keeping its deformation,
@@ -679,7 +693,23 @@ class ImpactSimulation:
         else:  # a body of revolution moves along its axis and does not turn
             out["velocity_final"] = [0.0, 0.0, float(self.ball.mean_vertical_velocity())]
             out["angular_velocity_final"] = [0.0, 0.0, 0.0]
+            if self.friction:  # the 3D run's tangential keys: zero by symmetry (the radial forces of a ring cancel)
+                inertia = np.zeros((3, 3))
+                inertia[0, 0] = inertia[1, 1] = self._axisymmetric_inertia()
+                out.update(self._tangential_summary({"velocity": np.array(out["velocity_final"]),
+                                                     "angular_velocity": np.zeros(3), "inertia": inertia}))
         return out
+
+    def _axisymmetric_inertia(self) -> float:
+        """The moment of inertia about a diameter (kg m^2) of the ball of revolution with the model's own mass
+        matrix: J = int rho (r^2 / 2 + z^2) dV = (M e_z) . f, f the vertical field r^2 / 2 + z^2 about the centre
+        (the origin). Collective."""
+        ball = self.ball
+        n, bs = ball.V.dofmap.index_map.size_local, ball.kin.block_size
+        x = ball.V.tabulate_dof_coordinates()[:n]
+        mz = ball.mz.array_r.reshape(n, bs)[:, ball.kin.vertical]
+        local = float(mz @ (0.5 * x[:, 0] ** 2 + x[:, 1] ** 2))
+        return self.comm.allreduce(local, op=MPI.SUM)
 
     def _tangential_summary(self, motion: dict) -> dict:
         """The oblique impact's rebound (SI units, angles in degrees from the normal, positive along +x):
@@ -737,7 +767,7 @@ class ImpactSimulation:
     def _solver_summary(self) -> dict:
         """What the step solver reports: its kind, KSP, LCP or Newton counts."""
         r = self.state
-        if self.kinematics == "3d":
+        if self.active_set:
             sv = self.solver
             return {
                 "step_solver": "active_set",

@@ -47,6 +47,7 @@ from .linear import StepResult
 log = logging.getLogger(__name__)
 
 DEFAULT_RTOL_3D = 1e-8  # the CG tolerance relative to the step's right-hand side, unless solver.rtol is given
+AXISYMMETRIC_PC = "lu"  # the axisymmetric body's default PC of S (a 2D mesh: small; no rigid rotations for GAMG)
 FRICTION_TOL = 1e-8  # the friction fixed point's change of the slip forces, relative to the largest mu lambda
 UZAWA_STEP = 0.5  # the first rho of the Tresca projection t <- proj(t - rho c s) after a stick-slip cycle
 STALLS_TO_PROJECTION = 5  # iterations on unchanged sets whose change falls by less than STALL_RATE, then
@@ -183,11 +184,16 @@ class ActiveSetStep:
         self.S_aij.setBlockSize(self.body.V.dofmap.index_map_bs)
         self.S_aij.setOption(PETSc.Mat.Option.SYMMETRIC, True)
         self.S_aij.setOption(PETSc.Mat.Option.SPD, True)
-        self.nullspace = rigid_body_modes(self.body.V)
-        self._objects.append(self.nullspace)
-        self.S_aij.setNearNullSpace(self.nullspace)
+        self.bs = self.body.V.dofmap.index_map_bs  # 3 (x, y, z) in 3D, 2 (r, z) on the meridian plane
+        self.nt = self.bs - 1  # the tangential components: x, y in 3D, r on the meridian plane
+        if self.bs == 3:
+            self.nullspace = rigid_body_modes(self.body.V)
+            self._objects.append(self.nullspace)
+            self.S_aij.setNearNullSpace(self.nullspace)
         opts = PETSc.Options()
-        pc_type = "gamg" if "pc_type" in use_defaults else cfg.pc_type
+        # the axisymmetric body is small (a 2D mesh): a direct factorisation of S (AXISYMMETRIC_PC below)
+        default_pc = "gamg" if self.bs == 3 else AXISYMMETRIC_PC
+        pc_type = default_pc if "pc_type" in use_defaults else cfg.pc_type
         pc_type = opts.getString("step_pc_type", pc_type)
         ksp_type = "cg" if ("ksp_type" in use_defaults or cfg.ksp_type == "preonly") else cfg.ksp_type
         if pc_type == "gamg":  # smoothed aggregation with Chebyshev/Jacobi smoothing (the elasticity default)
@@ -202,8 +208,15 @@ class ActiveSetStep:
         self._objects.append(self.inner)
         self.inner.setOptionsPrefix("step_")
         self.inner.setOperators(self.S_aij)
-        self.inner.setType(pc_type)
-        if pc_type in ("lu", "cholesky") and self.comm.size > 1:
+        if self.bs == 2 and pc_type in ("lu", "cholesky") and self.comm.size > 1:
+            # the small 2D operator factorised whole on every rank (PCREDUNDANT, as solve/ksp.py's linear step):
+            # each of the many PC applications is then a local solve, not a distributed MUMPS one
+            self.inner.setType("redundant")
+            scope.set_default("step_redundant_pc_type", pc_type)
+            scope.set_default("step_redundant_pc_factor_mat_ordering_type", "nd")
+        else:
+            self.inner.setType(pc_type)
+        if pc_type in ("lu", "cholesky") and self.comm.size > 1 and self.bs == 3:
             self.inner.setFactorSolverType("mumps")
         self.inner.setFromOptions()
         t0 = time.perf_counter()
@@ -265,9 +278,9 @@ class ActiveSetStep:
         self._objects += [self.rhs, self.x, self.z, self.r, self.y]
         self.active = np.zeros(n, dtype=bool)
         self.stick = np.zeros(n, dtype=bool)
-        self.t_force = np.zeros((n, 2))  # N, friction forces on the ball at the candidates (x, y)
-        self._buf3 = np.zeros((n, 3))
-        self._out3 = np.zeros((n, 3))
+        self.t_force = np.zeros((n, self.nt))  # N, friction forces on the ball at the candidates (x, y; or r)
+        self._buf3 = np.zeros((n, self.bs))
+        self._out3 = np.zeros((n, self.bs))
         if self.friction > 0.0:
             # c_i = 2 S_ii / h^2 (N/m) of the node's tangential dofs that are free (a symmetry plane's dof is a
             # Dirichlet row of S with 1 on the diagonal: left out; both fixed, on the axis: no slip at all)
@@ -276,7 +289,7 @@ class ActiveSetStep:
             for bc in self.body.bcs:
                 owned = bc.dof_indices()[0]
                 diag.array[owned[owned < diag.getLocalSize()]] = 0.0
-            d = self._gather3(diag.array_r)[:, :2]
+            d = self._gather3(diag.array_r)[:, :self.nt]
             self.c_slip = 2.0 * d.max(axis=1) / self.h**2
             diag.destroy()
             self.bf = S.createVecRight()
@@ -297,18 +310,19 @@ class ActiveSetStep:
         rows = self.rows[fixed_mask[slots]]
         if stick is not None:
             st = self.rows[stick[slots]]
-            rows = np.concatenate([rows, st - 2, st - 1])
+            rows = np.concatenate([rows, *(st - self.nt + c for c in range(self.nt))])
         self.keep.array[rows] = 0.0
         self.fixed.array[rows] = 1.0
 
     def _gather3(self, local: np.ndarray) -> np.ndarray:
-        """(n, 3): the x, y, z values of a dof vector's owned array at the candidates, on every rank (a view of one
-        buffer that the next call overwrites: copy what is kept). Collective."""
+        """(n, bs): the x, y, z values (3D) or the r, z values (axisymmetric) of a dof vector's owned array at the
+        candidates, on every rank (a view of one buffer that the next call overwrites: copy what is kept).
+        Collective."""
         buf = self._buf3
         buf[:] = 0.0
         slots = self.pair.cand.slots
-        for c in range(3):
-            buf[slots, c] = local[self.rows - 2 + c]
+        for c in range(self.bs):
+            buf[slots, c] = local[self.rows - self.nt + c]
         self.comm.Allreduce(buf, self._out3, op=MPI.SUM)
         return self._out3
 
@@ -431,7 +445,8 @@ class ActiveSetStep:
         the result's friction work, tangential force and stick fraction. Collective."""
         sc, cand, h, mu_f = self.scheme, self.pair.cand, self.h, self.friction
         slots, rows = cand.slots, self.rows
-        v_t = self._gather3(sc.v.array_r)[:, :2].copy()  # m/s, the candidates' tangential velocity at t^k
+        nt = self.nt
+        v_t = self._gather3(sc.v.array_r)[:, :nt].copy()  # m/s, the candidates' tangential velocity at t^k
         # the first guess: last step's stick nodes stick, the others slip along their velocity with the
         # last step's force
         speed = np.linalg.norm(v_t, axis=1)
@@ -453,24 +468,24 @@ class ActiveSetStep:
             mine = active[slots]
             self.x.array[rows[mine]] = lb[slots[mine]]
             st = stick[slots]
-            for c in range(2):  # stick: zero slip, x_t = -2 v_t^k
-                self.x.array[rows[st] - 2 + c] = -2.0 * v_t[slots[st], c]
+            for c in range(nt):  # stick: zero slip, x_t = -2 v_t^k
+                self.x.array[rows[st] - nt + c] = -2.0 * v_t[slots[st], c]
             b.copy(self.bf)
             sl = (active & ~stick)[slots]
-            for c in range(2):  # slip: the friction impulse h t as a load
-                self.bf.array[rows[sl] - 2 + c] += h * slip_force[slots[sl], c]
+            for c in range(nt):  # slip: the friction impulse h t as a load
+                self.bf.array[rows[sl] - nt + c] += h * slip_force[slots[sl], c]
             self._solve(self.bf, self.x, where)
             self.S_aij.mult(self.x, self.y)
             self.y.axpy(-1.0, self.bf)  # h lambda (vertical) and h t (tangential, stick) on the fixed dofs
             reaction = self._gather3(self.y.array_r).copy()
             mu = self._mu
-            mu[:] = reaction[:, 2]
+            mu[:] = reaction[:, nt]
             xc = self._gather3(self.x.array_r)
-            gap = 0.5 * h * (xc[:, 2] - lb)
+            gap = 0.5 * h * (xc[:, nt] - lb)
             self._gap[:] = gap
             lam_it = np.where(active, np.maximum(mu, 0.0) / h, 0.0)
-            t_it = np.where(stick[:, None], reaction[:, :2] / h, slip_force)
-            slip = h * v_t + 0.5 * h * xc[:, :2]  # m, over the step
+            t_it = np.where(stick[:, None], reaction[:, :nt] / h, slip_force)
+            slip = h * v_t + 0.5 * h * xc[:, :nt]  # m, over the step
             new_active = np.where(active, mu > 0.0, gap < -gap_tol)
             if uzawa:
                 # an edge node that enters and leaves in turn (its slip force, lagged by one iteration, lifts it):
@@ -512,7 +527,9 @@ class ActiveSetStep:
                     self.uzawa_steps += 1
                 self.stick[:] = stick
                 result.friction_work = float(np.sum(self.t_force * slip))
-                result.tangential_force = np.append(self.t_force.sum(axis=0), 0.0)
+                # the sum of the friction forces (x, y, 0); on the meridian plane each candidate is a ring whose
+                # radial forces cancel: zero by symmetry
+                result.tangential_force = (np.append(self.t_force.sum(axis=0), 0.0) if nt == 2 else np.zeros(3))
                 w = self.pair_weights if self.pair_weights is not None else np.ones(cand.n)
                 area = float(w[active].sum())
                 result.stick_fraction = float(w[stick].sum()) / area if area > 0.0 else 0.0
@@ -554,7 +571,7 @@ class ActiveSetStep:
         self.active[:] = lam > 0.0
         self.lam_new[:] = lam
         self.stick[:] = np.asarray(stick, dtype=bool) if len(stick) else False
-        self.t_force[:] = np.asarray(forces, dtype=float).reshape(-1, 2) if len(forces) else 0.0
+        self.t_force[:] = np.asarray(forces, dtype=float).reshape(-1, self.nt) if len(forces) else 0.0
 
     # -- views ---------------------------------------------------------------------------------------------
     def describe(self) -> str:

@@ -109,6 +109,8 @@ RUNS = {
     "3d": ['geometry.kinematics="3d"'],  # the quarter ball, about 4 s: contact_patch.npz and the 3D keys
     # an oblique impact with friction on the half ball, coarser (about 10 s): the friction columns and keys
     "friction": ["ball.angle=60", "contact.friction=0.1", "mesh.size_contact=300e-6", "mesh.size_far=1.5e-3"],
+    # a normal impact with friction: axisymmetric (about 1 s), the stick radius and the zero tangential keys
+    "friction_axisymmetric": ["contact.friction=0.3", "mesh.size_contact=100e-6"],
 }
 
 

@@ -542,7 +542,8 @@ def test_schema_keys_are_dataclass_fields():
         (["ball.spin=[0.0, 50.0, 0.0]"], "3d", "half"),
         (["ball.spin=[0.0, 0.0, 10.0]"], "3d", "none"),
         (["ball.angle=30", "ball.spin=[5.0, 0.0, 0.0]"], "3d", "none"),
-        (["contact.friction=0.3"], "3d", "quarter"),  # friction in a normal impact: 3D so far (the reason says)
+        (["contact.friction=0.3"], "axisymmetric", None),  # a normal impact with friction stays axisymmetric
+        (["contact.friction=0.3", 'geometry.kinematics="3d"'], "3d", "quarter"),
     ],
 )
 def test_oblique_spin_and_friction_choose_the_model(sets, kinematics, symmetry):
@@ -567,7 +568,17 @@ def test_the_normal_and_tangential_speeds_split_the_resultant():
         (["ball.spin=[1.0, 2.0]"], ["ball.spin", "3 numbers"]),
         (['ball.spin="fast"'], ["ball.spin", "3 numbers"]),
         (['geometry.kinematics="axisymmetric"', "ball.angle=30"], ["axisymmetric", "ball.angle = 30", "'3d'"]),
-        (['geometry.kinematics="axisymmetric"', "contact.friction=0.2"], ["axisymmetric", "contact.friction = 0.2"]),
+        # axisymmetric friction is the elastic ball's on the rigid floor, with an impulse scheme on P1 nodes
+        (["contact.friction=0.2", "floor.model=elastic"],
+         ["floor.model = 'elastic'", "contact.friction = 0.2", "axisymmetric", "floor.model = 'rigid'"]),
+        (['geometry.kinematics="axisymmetric"', "contact.friction=0.2", "ball.model=j2"],
+         ["ball.model = 'j2'", "contact.friction = 0.2", "axisymmetric", "ball.model = 'elastic'"]),
+        (["contact.friction=0.2", "contact.scheme=redistributed_newmark"],
+         ["contact.scheme = 'redistributed_newmark'", "impulse scheme"]),
+        (["contact.friction=0.2", "contact.operator=consistent"], ["contact.operator = 'consistent'", "'lumped'"]),
+        (["contact.friction=0.2", "mesh.degree=2"], ["mesh.degree = 2", "mesh.degree = 1"]),
+        (["contact.friction=0.2", "ball.impacts=2"], ["ball.impacts = 2", "ball.impacts = 1"]),
+        (["contact.friction=0.2", "solver.step=newton"], ["solver.step = 'newton'", "solver.step = 'auto'"]),
         (['geometry.symmetry="quarter"', "ball.angle=30"], ["quarter", "ball.angle"]),
         (['geometry.symmetry="half"', "ball.spin=[0.0, 0.0, 3.0]"], ["half", "ball.spin"]),
         (["ball.angle=30", "ball.impacts=2"], ["ball.impacts", "normal only"]),
