@@ -270,7 +270,8 @@ SUMMARY = (
     Entry("friction_dissipation", "J", "energy taken by friction over the run", "tangential"),
     Entry("psi1", "1", "Maw, Barber and Fawcett's incidence at the contact point, kappa v_c / (mu V_n), kappa = "
           "2 (1 - nu) / (2 - nu); null without friction", "tangential"),
-    Entry("psi2", "1", "the same at separation, over the incident V_n; null without friction or separation", "tangential"),
+    Entry("psi2", "1", "the same at separation, over the incident V_n; null without friction or separation",
+          "tangential"),
     Entry("friction_uzawa_steps", "", "steps whose stick-slip active set cycled or stalled and were finished by "
           "the Tresca projection (solve/active_set.py)", "friction"),
     Entry("ranks", "", "MPI ranks of the run"),

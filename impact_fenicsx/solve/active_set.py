@@ -1,5 +1,11 @@
 """The distributed contact step of the 3D model: a bound-constrained step solved by a primal-dual active set,
-each linear solve a projected CG with GAMG (options prefix `step_`).
+each linear solve a projected CG with GAMG (options prefix `step_`). The same step serves the axisymmetric model
+with Coulomb friction (a normal impact: block size 2, the dofs r then z; one tangential direction, the radial,
+so the Coulomb disk below is the interval |t_i| <= mu lambda_i; the axis nodes' u_r is a Dirichlet row, they
+never slip), its PC the LU of S (AXISYMMETRIC_PC: the 2D operator is small, and only the z translation is a
+rigid motion of it, no near-nullspace for GAMG; the 20 um ball at mu = 0.1, 7438 dofs: LU 7.3 s, Cholesky 8.8 s,
+GAMG 9.7 s with 18.8 CG iterations a solve against 10.8), made whole on every rank in parallel (PCREDUNDANT:
+the 40 um run on 2 ranks in 3.9 s against MUMPS's 7.0 s).
 
 With an impulse scheme (integrators/schemes.py: `thesis` or `redistributed`) the step's unknown is the velocity
 increment x = v^{k+1} - v^k, and the contact impulse h lambda acts on the vertical dofs of the candidate nodes:
@@ -139,7 +145,8 @@ class _ProjectedPC:
 
 
 class ActiveSetStep:
-    """The 3D frictionless step of one body against the rigid plane, by primal-dual active set + projected CG.
+    """The step of one body against the rigid plane (3D, or axisymmetric with friction), by primal-dual active set
+    + projected CG.
 
     Args:
         bodies: [the ball] (run/model.py Body with an impulse scheme); pair: the ContactPair (its candidate set's

@@ -722,3 +722,32 @@ def test_stick_slip_map_of_recorded_flags(partial_slip_run, tmp_path):
     md = (folder / "report.md").read_text()
     assert f"]({report.FIGURES['stick_slip'][0]})" in md and "holds no per-node stick flags" not in md
     assert _non_blank(folder / report.FIGURES["stick_slip"][0])
+
+
+@pytest.mark.subprocess
+def test_the_axisymmetric_friction_report_draws_the_stick_radius(tmp_path):
+    """A normal impact with friction (mu = 0.2, 40 um) runs axisymmetric: its report draws the stick radius c
+    against the contact radius a over time (fig_stick_radius.png, from history.csv) and, in the friction table,
+    c/a's median over the loading beside mu / beta; there is no contact patch to map. The lines are history.csv's
+    columns; the median is the loading window's (measured 0.714, docs/friction.md)."""
+    out = tmp_path / "axi"
+    proc = run_python(["run.py", "scenes/coarse.toml", "--out", str(out), "--set", "contact.friction=0.2", "--set",
+                       "mesh.size_contact=40e-6", "--set", "mesh.size_far=1.5e-3", "--set", "output.report=true",
+                       "--force", "-q"], timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    md = (out / "report.md").read_text()
+    name = report.FIGURES["stick_radius"][0]
+    assert _non_blank(out / name) and f"]({name})" in md
+    assert not (out / report.FIGURES["stick_slip"][0]).exists() and not (out / "contact_patch.npz").exists()
+    h = {k: np.asarray(v) for k, v in _history(out / "history.csv").items()}
+    run = report.RunData(out)
+    data = report.fig_stick_radius(run, tmp_path / name)
+    radii = _panel(data, "radius (mm)")["lines"]
+    np.testing.assert_allclose(radii["stick radius c"][1], h["stick_radius"] * 1e3, rtol=1e-12)
+    np.testing.assert_allclose(radii["contact radius a"][1], h["contact_radius"] * 1e3, rtol=1e-12)
+    touching = h["contact_radius"] > 0.0
+    ratio = _panel(data, "c / a")["lines"]["c / a"][1]
+    np.testing.assert_allclose(ratio, h["stick_radius"][touching] / h["contact_radius"][touching], rtol=1e-12)
+    median, rows = report.loading_stick_ratio(run)
+    assert 0.6 < median < 0.8 and rows.sum() > 40
+    assert f"| stick radius c/a over the loading (median) | {median:.3f} |" in md

@@ -160,7 +160,8 @@ def test_axisymmetric_friction_two_ranks_equal_one(tmp_path):
     """The same partial-slip case (40 um, mu = 0.2) as `run.py` on 1 and 2 ranks (on 2 the LU of S is made whole on
     each rank, PCREDUNDANT; the CG runs distributed). Measured: restitution 4.1e-15, peak force 2.6e-13, friction
     dissipation 1.6e-12 relative; on the history the friction work 2.6e-12 and the contact force 1.7e-12 of their
-    largest; the stick radius and the active-set iterations (1279) equal (with MUMPS instead: 9.5e-12 at most). Bounds: 1e-8 relative (the CG's rtol 1e-8 of each solve), the stick radius equal."""
+    largest; the stick radius and the active-set iterations (1279) equal (with MUMPS instead: 9.5e-12 at most).
+    Bounds: 1e-8 relative (the CG's rtol 1e-8 of each solve), the stick radius equal."""
     out = {}
     for ranks in (1, 2):
         folder = tmp_path / f"n{ranks}"

@@ -26,7 +26,8 @@ pressure map from contact_patch.npz and its von Mises stress from fields.xdmf, p
 from here. A 3D run (summary.json's `kinematics` = "3d", issue 17) gets the energy and force figures, the two
 3D figures and its model's numbers; the axisymmetric stress figures are left out. A run with Coulomb friction
 (issue 18, history.csv's tangential_force) gets `friction`'s figure of the tangential force beside mu F, the
-stick fraction and the energies, the stick/slip map where contact_patch.npz holds per-node stick flags, and a
+stick fraction and the energies, the stick/slip map where contact_patch.npz holds per-node stick flags (for the
+axisymmetric run the stick radius c against time, fig_stick_radius.png), and a
 table of the rebound (e_t, angles, spin, psi1 / psi2, friction loss) beside the rigid body and Maw et al. 1976.
 """
 
@@ -66,8 +67,10 @@ from .figures import (  # noqa: F401
 from .friction import (  # noqa: F401
     FRICTION_HEADER,
     fig_friction,
+    fig_stick_radius,
     fig_stick_slip,
     friction_rows,
+    loading_stick_ratio,
     maw_psi2,
     rigid_body_rebound,
 )
@@ -130,6 +133,7 @@ __all__ = [
     "fig_pressure",
     "fig_pressure_rt",
     "fig_residual_stress",
+    "fig_stick_radius",
     "fig_stick_slip",
     "fig_stress_3d",
     "fig_wave",
@@ -140,6 +144,7 @@ __all__ = [
     "hertz_p0",
     "hertz_perzyna_integral",
     "hertz_volume_integrals",
+    "loading_stick_ratio",
     "maw_psi2",
     "model_rows",
     "permanent_approach",

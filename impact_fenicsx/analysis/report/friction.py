@@ -1,7 +1,9 @@
 """The report of a run with Coulomb friction, oblique incidence or spin (issue 18): the tangential force beside
 mu times the normal force with the stick fraction and the energies (fig_friction.png), the stick and slip zones
-on the contact patch where contact_patch.npz holds per-node stick flags (fig_stick_slip.png), and the rebound's
-numbers beside the rigid-body impulse relations and Maw, Barber and Fawcett 1976.
+on the contact patch where contact_patch.npz holds per-node stick flags (fig_stick_slip.png; for the
+axisymmetric run the stick radius c against the contact radius a over time, fig_stick_radius.png, from
+history.csv's stick_radius), and the rebound's numbers beside the rigid-body impulse relations and Maw, Barber and
+Fawcett 1976.
 
 Rigid body (a point contact, the run's own normal restitution e and inertia ratio k = J / (m R^2); Brach,
 Mechanical Impact Dynamics, ch. 4), with the contact point's velocity v_c = V_t - R w_y, s = sign(v_c) and the
@@ -38,6 +40,8 @@ SOLID_SPHERE = 0.4  # J / (m R^2)
 FRICTION_HEADER = ("quantity", "simulation", "rigid body (the run's e, k)", "Maw, Barber & Fawcett 1976")
 #: Fractions of the contact time of the stick/slip map's panels (the peak force's panel is added).
 STICK_FRACTIONS = (0.15, 0.3, 0.5, 0.75, 0.9)
+#: The loading window over which c/a is read (fractions of the peak force's time): Spence's c/a is constant there.
+LOADING_WINDOW = (0.25, 0.75)
 
 
 def friction_coefficient(run: RunData) -> float:
@@ -109,6 +113,20 @@ def maw_psi2(psi1: float, nu: float) -> float | None:
     return None
 
 
+def loading_stick_ratio(run: RunData) -> tuple[float | None, np.ndarray]:
+    """(median c/a over LOADING_WINDOW of the peak force's time, the window's rows) of an axisymmetric frictional
+    run (history.csv stick_radius / contact_radius); (None, no rows) without a stick radius or a peak."""
+    h = run.history
+    tp = run.summary.get("max_contact_force_time")
+    if "stick_radius" not in h or not tp:
+        return None, np.zeros(0, dtype=bool)
+    t = h["time"]
+    rows = (t > LOADING_WINDOW[0] * tp) & (t < LOADING_WINDOW[1] * tp) & (h["contact_radius"] > 0.0)
+    if not rows.any():
+        return None, rows
+    return float(np.median(h["stick_radius"][rows] / h["contact_radius"][rows])), rows
+
+
 def friction_rows(run: RunData) -> list[tuple[str, str, str, str]]:
     """Rows (FRICTION_HEADER) of an oblique or frictional 3D run: e_t, the rebound angles, the spin, the impulse,
     the friction loss and psi1 / psi2 beside the rigid body and Maw et al.; the peak |T| / (mu F) and the stick
@@ -150,6 +168,12 @@ def friction_rows(run: RunData) -> list[tuple[str, str, str, str]]:
             ("max stick fraction (area)", _fmt(float(h["stick_fraction"].max()), digits=4), "", ""),
             ("friction_uzawa_steps", str(s.get("friction_uzawa_steps", "n/a")), "", ""),
         ]
+        ratio_c, _ = loading_stick_ratio(run)
+        if ratio_c is not None:
+            beta = (1.0 - 2.0 * run.nu) / (2.0 * (1.0 - run.nu))
+            rows.append(("stick radius c/a over the loading (median)", _fmt(ratio_c, digits=3),
+                         "", f"Spence 1975: a function of mu / beta = {mu / beta:.3g} (beta = {beta:.4g})"
+                         if beta > 0 else "Spence 1975: 1 (beta = 0)"))
     return rows
 
 
@@ -277,6 +301,41 @@ def fig_stick_slip(run: RunData, path: Path) -> list[dict]:
     axes.ravel()[0].legend(fontsize=7, loc="upper right")
     fig.suptitle(f"Stick (blue) and slip (red) nodes on the floor plane ({patch['symmetry']} model mirrored); "
                  "dashed: the loaded area's radius", fontsize=9)
+    data = figure_data(fig)
+    _save(plt, fig, path)
+    return data
+
+
+def fig_stick_radius(run: RunData, path: Path) -> list[dict]:
+    """The axisymmetric run's stick zone over time: the stick radius c (history.csv stick_radius) beside the
+    contact radius a (contact_radius), and their ratio c/a with its median over the loading (LOADING_WINDOW of
+    the peak force's time, shaded), where Spence (1975) has it constant. Returns what it draws."""
+    from ..figure_data import figure_data
+
+    h = run.history
+    if "stick_radius" not in h:
+        raise ReportError("history.csv has no stick_radius (an axisymmetric run with friction writes it)")
+    plt = _plt()
+    t = h["time"] * US
+    touching = h["contact_radius"] > 0.0
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(7.5, 6.4), sharex=True)
+    ax.plot(t, h["contact_radius"] * 1e3, "k-", lw=1.2, label="contact radius a")
+    ax.plot(t, h["stick_radius"] * 1e3, "C0-", lw=1.6, label="stick radius c")
+    ax.set_ylabel("radius (mm)")
+    ax.set_title(f"Stick zone of the axisymmetric contact (mu = {friction_coefficient(run):g})")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ratio = np.where(touching, h["stick_radius"] / np.where(touching, h["contact_radius"], 1.0), np.nan)
+    ax2.plot(t[touching], ratio[touching], "C0.-", ms=3, lw=0.8, label="c / a")
+    median, rows = loading_stick_ratio(run)
+    if median is not None:
+        ax2.axvspan(t[rows].min(), t[rows].max(), color="0.9", label="loading window")
+        ax2.axhline(median, color="C3", ls="--", lw=1.0, label=f"median over the loading {median:.3f}")
+    ax2.set_ylim(-0.05, 1.05)
+    ax2.set_xlabel("time after impact (us)")
+    ax2.set_ylabel("c / a")
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=8)
     data = figure_data(fig)
     _save(plt, fig, path)
     return data

@@ -41,6 +41,7 @@ FIGURES = {
     "stress_3d": ("fig_stress_3d.png", "3D von Mises stress near the south pole at the peak force"),
     "friction": ("fig_friction.png", "Tangential force beside mu F, the stick fraction and the energy partition"),
     "stick_slip": ("fig_stick_slip.png", "Stick and slip zones on the contact patch"),
+    "stick_radius": ("fig_stick_radius.png", "Stick radius c against the contact radius a over time (axisymmetric)"),
 }
 #: Plastic strain at the outline of the plastic zone drawn in the figures (or half the maximum, if smaller).
 PLASTIC_OUTLINE = 1e-4

@@ -26,6 +26,7 @@ from .friction import (
     FRICTION_HEADER,
     FRICTION_NOTE,
     fig_friction,
+    fig_stick_radius,
     fig_stick_slip,
     friction_coefficient,
     friction_rows,
@@ -72,6 +73,8 @@ def build(folder: Path) -> Path:
         jobs.append(("friction", fig_friction))
         if run.patch is not None and "stick" in run.patch:
             jobs.append(("stick_slip", fig_stick_slip))
+        elif "stick_radius" in run.history:  # the axisymmetric run: its stick zone is a disk of radius c
+            jobs.append(("stick_radius", fig_stick_radius))
         elif run.is_3d:
             notes.append("contact_patch.npz holds no per-node stick flags: the stick/slip map is left out (the "
                          "stick fraction of history.csv is drawn in fig_friction.png).")
