@@ -104,6 +104,10 @@ def test_mu_large_sticks_everywhere_and_mu_tiny_is_frictionless():
 
 # c/a over the middle of the loading, nu = 0.3 (beta = 0.2857): the mean of 40, 30 and 20 um (docs/friction.md)
 STICK_RATIO = {0.1: 0.26, 0.2: 0.72, 0.3: 0.89}
+# Spence's problem (the elastic half-space under a rigid paraboloid, quasi-static, shear and pressure coupled),
+# solved independently by rings: benchmarks/spence_bem.py, 200 rings, 80 load steps (Goodman's uncoupled
+# approximation: 0.222, 0.724, 0.906)
+SPENCE_BEM = {0.1: 0.200, 0.2: 0.690, 0.3: 0.886}
 
 
 @pytest.mark.parametrize("mu", [pytest.param(0.1, marks=pytest.mark.parallel), 0.2, 0.3])
@@ -112,12 +116,16 @@ def test_the_stick_zone_is_a_constant_share_of_the_contact_while_loading(mu):
     loading, mu / beta = 0.35, 0.70, 1.05): at mu = 0.1 0.263, 0.257, 0.255 on 40, 30, 20 um; at mu = 0.2 0.714,
     0.714, 0.733; at mu = 0.3 0.905, 0.871, 0.897; on 30 um 94 to 100 % of the rows within 0.1 of the median.
     Bounds: the median within 0.05 of the table (a node spacing over a is 0.055 on 30 um), 80 % of the rows within
-    0.1 of it (the edge jumps by a node as a grows)."""
+    0.1 of it (the edge jumps by a node as a grows). Against Spence's half-space (SPENCE_BEM): +0.057, +0.024,
+    -0.015 on 30 um, not a mesh error (20 um gives the same) but the sphere's a / R = 0.055, which the half-space
+    drops: at mu = 0.1 c/a is 0.238, 0.255, 0.318 at a / R = 0.032, 0.055, 0.096 (ball.speed 0.5, 2, 8 m/s on 20
+    um), towards 0.20 as a / R -> 0; bound 0.08."""
     scene, s, hist, _ = _run(FINE + [f"contact.friction={mu}"])
     win = _loading(s, hist)
     ratio = hist["stick_radius"][win] / hist["contact_radius"][win]
     assert float(np.median(ratio)) == pytest.approx(STICK_RATIO[mu], abs=0.05)
     assert np.mean(np.abs(ratio - STICK_RATIO[mu]) < 0.1) >= 0.8
+    assert float(np.median(ratio)) == pytest.approx(SPENCE_BEM[mu], abs=0.08)
     # the stick fraction is the stick disk's share of the area: (c/a)^2, to the half-spacing of the two radii
     assert float(np.median(np.sqrt(hist["stick_fraction"][win]))) == pytest.approx(float(np.median(ratio)), abs=0.03)
 
