@@ -65,9 +65,9 @@ class StepReport:
     forces: np.ndarray  # N, nodal contact forces in candidate order (a view: copy to keep)
     gaps: np.ndarray  # m, gaps in candidate order (a view)
     energies: dict | None = None  # J, the ledger's terms, at history rows only
-    # friction (3D, contact.friction > 0; None otherwise): per candidate whether it sticks (bool) and its
-    # friction force on the ball (N, (n, 2): x, y, of the modelled part), as the step's active set settled them
-    # (views: copy to keep)
+    # friction (contact.friction > 0; None otherwise): per candidate whether it sticks (bool) and its friction
+    # force on the ball (N: (n, 2), x, y, of the modelled part in 3D; (n, 1), r, the whole ring, axisymmetric), as
+    # the step's active set settled them (views: copy to keep)
     stick: np.ndarray | None = None
     tangential_forces: np.ndarray | None = None
 
@@ -109,8 +109,8 @@ class LoopState:
     dent_time: float = 0.0  # s
     floor_dent_sum: float = 0.0  # m s, time integral of -u_z of the floor's top face on the axis
     impacts: list = field(default_factory=list)  # the records of the finished impacts
-    # friction (3D): the whole ball's tangential impulse so far (N s, vector) and the contact state the step's
-    # active set starts from (per candidate: whether it sticks, its friction force x, y in N)
+    # friction: the whole ball's tangential impulse so far (N s, vector; 0 axisymmetric) and the contact state the
+    # step's active set starts from (per candidate: whether it sticks, its friction force x, y (3D) or r in N)
     tangential_impulse: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
     stick: list = field(default_factory=list)
     friction_forces: list = field(default_factory=list)
