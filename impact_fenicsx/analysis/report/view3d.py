@@ -135,9 +135,9 @@ def fig_contact_patch(run: RunData, path: Path) -> None:
 
 
 # ---------------------------------------------------------------------------------------- the 3D stress
-def xdmf_frames(xdmf: Path) -> tuple[str, str, list[tuple[float, str]]]:
-    """(geometry dataset, topology dataset, [(time s, displacement dataset)]) of a DOLFINx fields.xdmf (paths
-    inside the .h5 beside it)."""
+def xdmf_frames(xdmf: Path, name: str = "displacement") -> tuple[str, str, list[tuple[float, str]]]:
+    """(geometry dataset, topology dataset, [(time s, dataset of the field `name`)]) of a DOLFINx fields.xdmf
+    (paths inside the .h5 beside it); no frames for a field other than the displacement that it does not hold."""
     root = ET.parse(xdmf).getroot()
 
     def dataset(item) -> str:
@@ -148,18 +148,18 @@ def xdmf_frames(xdmf: Path) -> tuple[str, str, list[tuple[float, str]]]:
     topology = dataset(mesh.find("Topology").find("DataItem"))
     frames = []
     for coll in root.iter("Grid"):
-        if coll.get("GridType") != "Collection" or coll.get("Name") != "displacement":
+        if coll.get("GridType") != "Collection" or coll.get("Name") != name:
             continue
         for g in coll.findall("Grid"):
             frames.append((float(g.find("Time").get("Value")), dataset(g.find("Attribute").find("DataItem"))))
-    if not frames:
+    if not frames and name == "displacement":
         raise ReportError(f"{xdmf} holds no displacement frames")
     return geometry, topology, frames
 
 
 def read_frame(folder: Path, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """(points (n, 3) m, tetrahedra (c, 4), displacement (n, 3) m, frame time s) of the fields.xdmf frame
-    nearest `t`."""
+    """(points (n, 3) m, tetrahedra (c, 4), displacement (n, 3) m, frame time s, the von Mises cell field (c,) Pa
+    of a j2 ball or None) of the fields.xdmf frame nearest `t`."""
     import h5py
 
     xdmf = Path(folder) / "fields.xdmf"
@@ -167,11 +167,15 @@ def read_frame(folder: Path, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarr
         raise ReportError("no fields.xdmf (output.xdmf = false)")
     geometry, topology, frames = xdmf_frames(xdmf)
     tf, name = min(frames, key=lambda f: abs(f[0] - t))
+    vm_name = dict(xdmf_frames(xdmf, "von_mises")[2]).get(tf)  # the j2 ball's own von Mises stress, if written
     with h5py.File(xdmf.with_suffix(".h5"), "r") as h5:
         pts, cells, u = h5[geometry][...], h5[topology][...], h5[name][...]
+        vm = h5[vm_name][...].reshape(-1) if vm_name is not None else None
     if cells.shape[1] != 4 or pts.shape[1] != 3:
         raise ReportError(f"fields.xdmf is not a P1 tetrahedral mesh (cells of {cells.shape[1]} nodes)")
-    return pts, cells.astype(np.int64), u[:, :3], tf
+    if vm is not None and vm.size != cells.shape[0]:
+        raise ReportError(f"fields.xdmf: {vm.size} von Mises values for {cells.shape[0]} cells")
+    return pts, cells.astype(np.int64), u[:, :3], tf, vm
 
 
 def tet_von_mises(pts: np.ndarray, cells: np.ndarray, u: np.ndarray, lame_lambda: float,
@@ -191,11 +195,13 @@ def tet_von_mises(pts: np.ndarray, cells: np.ndarray, u: np.ndarray, lame_lambda
 def stress_3d_view(run: RunData) -> dict:
     """The data of the 3D view: the frame nearest the peak force, mirrored to the whole ball, its cells near
     the south pole (within WINDOW_RADII contact radii of the pole, in the half y <= 0: the cut face y = 0 shows
-    the inside) with their von Mises stress, the points displaced by WARP x u."""
+    the inside) with their von Mises stress (a j2 ball's from its return map, written in fields.xdmf; an elastic
+    ball's from Hooke's law on the displacement), the points displaced by WARP x u."""
     t_peak = float(run.summary.get("max_contact_force_time") or 0.0)
-    pts, cells, u, tf = read_frame(run.folder, t_peak)
-    lam, mu = lame_from_young(run.youngs, run.nu)
-    vm = tet_von_mises(pts, cells, u, lam, mu)
+    pts, cells, u, tf, vm = read_frame(run.folder, t_peak)
+    if vm is None:  # an elastic ball: Hooke's stress of the displacement (a j2 ball's is its return map's)
+        lam, mu = lame_from_young(run.youngs, run.nu)
+        vm = tet_von_mises(pts, cells, u, lam, mu)
     images = mirror_images(run.summary.get("symmetry"))
     n = len(pts)
     all_pts = np.vstack([pts @ R.T for R in images])
