@@ -621,13 +621,11 @@ def _symmetry_broken(v) -> str | None:
     return None
 
 
-# the 3D model so far: an elastic ball on the rigid plane, frictionless, with an impulse scheme
+# the 3D model so far: an elastic or j2 ball on the rigid plane, with an impulse scheme
 THREE_D_REFUSED = (
     ("floor.model", lambda v: v["floor.model"] != "rigid",
      "a deformable floor has no 3D form yet (the rigid plane only): use floor.model = 'rigid' or "
      "geometry.kinematics = 'axisymmetric'"),
-    ("ball.model", lambda v: v["ball.model"] != "elastic",
-     "the j2 ball has no 3D return map yet: use ball.model = 'elastic' or geometry.kinematics = 'axisymmetric'"),
     ("contact.scheme", lambda v: v["contact.scheme"] == "redistributed_newmark",
      "the 3D step needs an impulse scheme: contact.scheme = 'redistributed' or 'thesis'"),
     ("contact.operator", lambda v: v["contact.operator"] == "consistent",
@@ -640,8 +638,6 @@ THREE_D_REFUSED = (
                                                          or any(w != 0.0 for w in v["ball.spin"])),
      "the relaunch after each impact sends the ball back along the normal only: ball.impacts = 1 for an oblique, "
      "spinning or frictional 3D impact"),
-    ("solver.step", lambda v: v["solver.step"] == "newton",
-     "the 3D step is its own active-set solver: solver.step = 'auto'"),
 )
 
 
@@ -677,8 +673,8 @@ def _three_d_rules() -> tuple:
 # axisymmetric friction so far: the active-set step of an elastic ball on the rigid plane (solve/active_set.py)
 AXISYMMETRIC_FRICTION_REFUSED = (
     ("ball.model", lambda v: v["ball.model"] != "elastic",
-     "the axisymmetric friction step is the elastic ball's (the j2 ball has no friction yet): use ball.model = "
-     "'elastic', or contact.friction = 0 for the j2 ball"),
+     "the axisymmetric friction step is the elastic ball's; the j2 ball with friction runs in 3D (its Newton step): "
+     "use geometry.kinematics = '3d' or 'auto', or ball.model = 'elastic'"),
     ("floor.model", lambda v: v["floor.model"] != "rigid",
      "friction acts against the rigid floor only so far: use floor.model = 'rigid', or contact.friction = 0 for a "
      "deformable floor"),
@@ -691,7 +687,8 @@ AXISYMMETRIC_FRICTION_REFUSED = (
     ("ball.impacts", lambda v: v["ball.impacts"] > 1,
      "the relaunch does not carry the friction state: ball.impacts = 1 with friction"),
     ("solver.step", lambda v: v["solver.step"] == "newton",
-     "the friction step is its own active-set solver (the Newton step has no friction yet): solver.step = 'auto'"),
+     "the axisymmetric friction step is its own active-set solver (the Newton step's friction is the 3D model's): "
+     "solver.step = 'auto', or geometry.kinematics = '3d'"),
 )
 
 

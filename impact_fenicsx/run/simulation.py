@@ -217,6 +217,9 @@ class ImpactSimulation:
                 self.solver = NewtonStep(self.bodies, self.pair, sc, comm, self.scope, self.timers)
                 self.solver.set_force_scale(plan.hertz["max_contact_force"] if plan.hertz
                                             else ball.mass * max(sc.gravity, 1e-30))
+                if self.kinematics == "3d":  # the 3D j2 ball: its contact certificate as the active set's
+                    self._outside = _OutsideNodes(ball, self.cand)
+                    self.solver.pair_weights = self.weights
             else:
                 self.solver = LinearStep(self.bodies, self.pair, sc, comm, self.scope, self.timers)
         side = self.pair.sides[0]
@@ -317,7 +320,7 @@ class ImpactSimulation:
         forces = np.zeros(n) if self._force_scale is not None else st.lam
         scheme_name = ball.scheme.name
         phi0_pole = pair.phi0[0]  # candidate 0 is the south pole, on the axis
-        if self.active_set:
+        if self.active_set or (self.newton and self.kinematics == "3d"):
             self.solver.restore_contact_state(st.lam, st.stick, st.friction_forces)
             if self.friction:
                 self.solver.uzawa_steps = st.friction_uzawa_steps
@@ -645,7 +648,7 @@ class ImpactSimulation:
                 "permanent_dent_vibration": first["permanent_dent_vibration"],
                 "permanent_dent_window": first["permanent_dent_window"],
                 "max_plastic_strain": field.max_plastic_strain(),
-                "plastic_zone_volume": field.plastic_zone_volume(),
+                "plastic_zone_volume": self.copies * field.plastic_zone_volume(),  # the whole ball's
                 "energy_plastic": self.ledger.accumulated["plastic"],
             })
             if out["max_plastic_strain"] > 0.05:

@@ -134,7 +134,6 @@ def test_the_3d_model_refuses_what_it_cannot_do():
     """Each refusal names the key, its value and the way out."""
     cases = {
         'floor.model="elastic"': "floor.model = 'elastic' in 3D",
-        'ball.model="j2"\0contact.friction=0.3': "ball.model = 'j2' in 3D",
         'ball.model="j2"\0solver.step="linear"': "solver.step = 'linear' needs a linear material",
         'contact.scheme="redistributed_newmark"': "contact.scheme = 'redistributed_newmark' in 3D",
         "mesh.degree=2": "mesh.degree = 2 in 3D",
