@@ -34,6 +34,7 @@ A step that does not converge stops the run with the reason, the step, the resid
 
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
@@ -45,6 +46,8 @@ from petsc4py import PETSc
 from ..errors import SolverError
 from .ksp import REDUNDANT_DIRECT_MAX_DOFS, check_ksp
 from .linear import StepResult
+
+log = logging.getLogger(__name__)
 
 THREE_D_RTOL = 1e-9  # the CG tolerance of a 3D Newton direction, relative to its right-hand side
 
@@ -298,7 +301,9 @@ class NewtonStep:
         self._ksp_its = 0
         # Coulomb friction (3D, rigid plane): the held tangential dofs, the slip loads, the state per candidate
         self.friction = float(getattr(scene.contact, "friction", 0.0))
+        self.friction_max_it = int(getattr(scene.contact, "max_it", 500))  # friction iterations a step
         self._stick_idx = self._stick_val = self._load_idx = self._load_val = None
+        self._forced = None  # the candidates held in contact by the friction's projection (all ranks), or None
         self.stick = np.zeros(n, dtype=bool)
         self.t_force = np.zeros((n, 2))  # N, the friction forces on the ball (x, y)
         self.uzawa_steps = 0  # steps the friction finished by the projection
@@ -571,13 +576,17 @@ class NewtonStep:
             Ri = R.array_r[dofs]
             gap = z.array_r[dofs] - lb
             active = Ri - self._d_cand * gap > 0.0
+            forced = self._forced[self.pair.cand.slots] if self._forced is not None else None
+            if forced is not None:  # nodes held in contact by the friction's projection (a lock, below)
+                active |= forced
             # converged: the same active set as last time, small residual off it, admissible multipliers
             # the residual off the pinned unknowns, summed over those rows (|R|^2 - |R_A|^2 would lose it to
             # rounding: sqrt(eps) |R_A| is above newton.tol when the contact forces are large)
             Rf = R.array_r.copy()
             Rf[self._pins(active)[0]] = 0.0
             r2 = float(np.dot(Rf, Rf))
-            bad = np.count_nonzero(active & (Ri < -atol)) + np.count_nonzero(~active & (gap < -1e-12 * self.length))
+            tensile = active & (Ri < -atol) if forced is None else active & ~forced & (Ri < -atol)
+            bad = np.count_nonzero(tensile) + np.count_nonzero(~active & (gap < -1e-12 * self.length))
             changed = active_prev is None or not np.array_equal(active, active_prev)
             sums = self.comm.allreduce(np.array([r2, float(changed), float(bad)]), op=MPI.SUM)
             rnorm = float(np.sqrt(max(sums[0], 0.0)))
@@ -688,9 +697,11 @@ class NewtonStep:
                                        -mu_f * lam_prev[:, None] * direction), 0.0)
         history: list[tuple[np.ndarray, np.ndarray]] = []
         seen: set[bytes] = set()
+        seen_contact: set[bytes] = set()  # the contact sets met in the projection
+        self._forced = None
         uzawa, rho, previous, stalls = False, UZAWA_STEP, np.inf, 0
         total = 0
-        for outer in range(1, self.max_it + 1):
+        for outer in range(1, self.friction_max_it + 1):
             self._set_friction(stick, slip_force, u_t)
             its, active, Ri = self._newton(k, t)
             total += its
@@ -703,6 +714,16 @@ class NewtonStep:
             xt = self._gather_t(self.z.array_r)[:, :2]
             slip = (xt - u_t) * self._t_free  # a symmetry plane's dof does not slip (its force is its mirror's)
             contact = lam > 0.0
+            if uzawa:
+                # an edge node that enters and leaves in turn (its lagged slip force lifting it): once the contact
+                # set repeats in the projection such nodes are held in contact (their force clipped at zero
+                # should it end tensile), as solve/active_set.py does
+                if self._forced is not None:
+                    contact |= self._forced
+                elif not np.array_equal(contact, in_contact) and contact.tobytes() in seen_contact:
+                    self._forced = contact | in_contact
+                    contact = self._forced.copy()
+                seen_contact.add(contact.tobytes())
             t_it = np.where(stick[:, None], react, slip_force)
             bound = mu_f * lam
             if uzawa:
@@ -719,6 +740,9 @@ class NewtonStep:
                                      bound[:, None] * q / np.where(qn > 0.0, qn, 1.0)[:, None], 0.0)
             change = float(np.abs(new_force - slip_force).max(initial=0.0))
             same = np.array_equal(new_stick, stick) and np.array_equal(contact, in_contact)
+            log.debug("Newton friction it %d%s: %d -> %d in contact, %d -> %d stick, change %.3e of %.3e", outer,
+                      " (projection)" if uzawa else "", in_contact.sum(), contact.sum(), stick.sum(),
+                      new_stick.sum(), change, float(bound.max(initial=0.0)))
             if same and change <= FRICTION_TOL * max(float(bound.max(initial=0.0)), 1e-300):
                 self.t_force[:] = np.where(contact[:, None], t_it, 0.0)
                 if uzawa:
@@ -728,6 +752,7 @@ class NewtonStep:
                 self.friction_iterations += outer
                 w = self.pair_weights if self.pair_weights is not None else np.ones(n)
                 area = float(w[contact].sum())
+                self._forced = None
                 self._friction_result = (float(np.sum(self.t_force * slip)),
                                          np.append(self.t_force.sum(axis=0), 0.0),
                                          float(w[stick].sum()) / area if area > 0.0 else 0.0)
@@ -757,7 +782,7 @@ class NewtonStep:
             seen.add(key)
             stick, slip_force, in_contact = new_stick, new_force * self._t_free, contact
         raise SolverError(f"Coulomb friction (contact.friction = {mu_f:g}) around the Newton step did not settle "
-                          f"at step {k} (t = {t:.4e} s) in newton.max_it = {self.max_it} friction iterations (last "
+                          f"at step {k} (t = {t:.4e} s) in contact.max_it = {self.friction_max_it} friction iterations (last "
                           f"change of the slip forces {change:.3e} N, {int(contact.sum())} in contact, "
                           f"{int(stick.sum())} sticking); try a smaller time.dt")
 
