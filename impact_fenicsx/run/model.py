@@ -311,9 +311,14 @@ def build_contact_3d(scene, ball: Body, cand: CandidateSet, timers) -> tuple[Con
     return pair, weights
 
 
-def rigid_motion(body: Body, velocity: np.ndarray, spin: np.ndarray) -> None:
-    """Initial state of the 3D ball: the rigid motion v = V + w x X (m/s; X from the ball's centre, the origin),
-    in the small-strain kinematics an exact zero-strain field (test: tests/run/test_impact_3d.py)."""
+def rigid_motion(body: Body, velocity: np.ndarray, spin: np.ndarray, symmetry: str | None) -> None:
+    """Initial state of the 3D ball: the rigid motion v = V + w x (X - c) (m/s), c the centre of mass of the
+    model's own mass matrix (mirrored by the symmetry planes; on a mesh graded towards the pole it sits below the
+    geometric centre: 1.3e-5 m on the 0.1 m ball of scenes/friction/chung-ooi-spin.toml, and a spin about the
+    origin would give the centre of mass a velocity w x c). In the small-strain kinematics an exact zero-strain
+    field (test: tests/run/test_impact_3d.py). Collective."""
     n = body.V.dofmap.index_map.size_local
     X = body.owned_node_coordinates()
-    body.scheme.v.array[:] = (np.asarray(velocity)[None, :] + np.cross(np.asarray(spin), X)).ravel()[: 3 * n]
+    spin = np.asarray(spin, dtype=float)
+    centre = body.rigid_body_motion(symmetry)["centre"] if np.any(spin != 0.0) else np.zeros(3)
+    body.scheme.v.array[:] = (np.asarray(velocity)[None, :] + np.cross(spin, X - centre)).ravel()[: 3 * n]

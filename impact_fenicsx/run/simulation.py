@@ -254,7 +254,8 @@ class ImpactSimulation:
             + (("stick_radius",) if self.friction and self.kinematics != "3d" else ())
         # initial state: rigid translation towards the floor, touching it at the south pole
         if self.kinematics == "3d":
-            rigid_motion(ball, np.array([sc.tangential_speed, 0.0, -plan.impact_speed]), np.array(sc.ball.spin))
+            rigid_motion(ball, np.array([sc.tangential_speed, 0.0, -plan.impact_speed]), np.array(sc.ball.spin),
+                         self.symmetry)
         else:
             rigid_translation(ball, plan.impact_speed)
         # energies are judged relative to the initial energy, or for a ball at rest to m g size_contact

@@ -21,6 +21,7 @@ PLASTIC = ["plastic_zone", "residual"]
 STRESS = ["wave", "pressure", "pressure_rt", "max_shear", "contours", "perzyna"]
 THREE_D = ["patch", "stress_3d"]  # a 3D run: the contact patch and the 3D stress view, no axisymmetric stress
 FRICTION = ["friction", "stick_slip"]  # a run with friction (contact_patch.npz then holds the stick flags)
+FRICTION_AXISYMMETRIC = ["stick_radius"]  # an axisymmetric run with friction: the stick radius over time
 ELASTIC_PNGS = [report.FIGURES[k][0] for k in BASE + STRESS]  # the coarse elastic run with stresses
 J2_PNGS = [report.FIGURES[k][0] for k in BASE + PLASTIC]
 BLOCK_PNGS = [report.FIGURES[k][0] for k in BASE]
@@ -48,7 +49,7 @@ def coarse_run(tmp_path_factory):
 def test_run_writes_the_report(coarse_run):
     md = (coarse_run / "report.md").read_text()
     # a new figure needs a place in these tests
-    assert set(BASE + PLASTIC + STRESS + THREE_D + FRICTION) == set(report.FIGURES)
+    assert set(BASE + PLASTIC + STRESS + THREE_D + FRICTION + FRICTION_AXISYMMETRIC) == set(report.FIGURES)
     for name in ELASTIC_PNGS:
         assert (coarse_run / name).exists(), name
         assert _non_blank(coarse_run / name), name

@@ -59,7 +59,7 @@ GROSS = {  # angle (deg), mu, spin about y (rad/s)
 
 @pytest.mark.parametrize("case", [pytest.param("60deg", marks=pytest.mark.parallel), "80deg-backspin"])
 def test_gross_sliding_against_the_rigid_body_relations(case):
-    """Measured (1 rank): e_t +3.6e-5 and +2.0e-4, the spin gained +0.6 % (80 deg) and -0.52 % (60 deg) off the
+    """Measured (1 rank): e_t +3.6e-5 and +1.1e-6, the spin gained +0.6 % (80 deg) and -0.52 % (60 deg) off the
     relations with k, the contact point's rebound angle +0.16 % and -0.02 %. The rest of the spin is the
     pressure centre moving off the pole under the tangential load and the spin (a torque x_p F_z that the point
     contact of the rigid relations leaves out, relatively larger the smaller mu). Tolerances: e_t 1e-3 (the
@@ -103,7 +103,7 @@ def test_gross_sliding_against_the_rigid_body_relations(case):
 def test_top_spin_turns_the_friction_forwards():
     """A top spin faster than rolling (w_y R > V_t: the contact point moves backwards) makes the friction push
     the ball forwards (e_t > 1) and brakes the spin, the signs a discrete element code gets wrong with the wrong
-    r in v + w x r. Measured against the rigid relations: e_t -0.32 %, the spin lost +9.4 %: at this small mu
+    r in v + w x r. Measured against the rigid relations: e_t -0.22 %, the spin lost +9.4 %: at this small mu
     and contact-point speed (-0.42 to -0.16 m/s) the patch's radial micro-slip spreads the sliding directions
     (the friction force's sum down to 0.63 mu F early and late in the contact), which the relations leave out;
     the small-strain rotation (R theta^2 / 2 = 0.5 % of the indentation) raises e by 0.2 %. Tolerances: e_t 1 %,
