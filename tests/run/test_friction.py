@@ -202,11 +202,13 @@ def test_partial_slip_two_ranks_equal_one(tmp_path):
     """The partial-slip impact (20 degrees, mu = 0.3, psi1 = 1.0: a stick zone that grows and vanishes, three
     steps through the Tresca projection) as `run.py` on 1 and 2 ranks. The partition changes GAMG's aggregates
     (13395 CG iterations on 1 rank, 2.7 % more or fewer on 2), so each CG stops at another point within its rtol
-    1e-8 and the friction fixed point at another iterate within FRICTION_TOL = 1e-8. Measured: the summary keys
-    differ by 6.6e-12 (max_indentation) to 1.8e-9 (psi2, a difference v_x - R w_y over mu V_n; the contact
-    point's rebound angle 1.7e-9); the stick flags of contact_patch.npz, matched by node coordinates (the
+    1e-8 and the friction fixed point at another iterate within FRICTION_TOL = 1e-8. Measured with GAMG's one
+    smoothing sweep a level: the summary keys differ by 3.1e-11 (max_indentation) to 3.7e-8 (the friction work)
+    relative, psi2 (-0.189, a difference v_x - R w_y over mu V_n) by 2.9e-8 of psi1 (1.5e-7 of itself) and the
+    contact point's rebound angle (-3.93 deg) by 6e-7 deg, 3e-8 of the incidence angle (with two sweeps: at most
+    1.8e-9); the stick flags of contact_patch.npz, matched by node coordinates (the
     candidate order follows the partition), are the same at every record, the nodal friction forces within
-    2.6e-7 of the largest (a sticking node's force is a reaction, S x - b, of the CG's solution). Bounds: 1e-7 relative on the summary (55 times), 1e-5 on the nodal friction forces."""
+    2.6e-7 of the largest (a sticking node's force is a reaction, S x - b, of the CG's solution). Bounds: 1e-7 relative on the summary (psi2 and the angle relative to psi1 and the incidence angle: 3.5 times the largest measured), 1e-5 on the nodal friction forces."""
     out = {}
     for ranks in (1, 2):
         folder = tmp_path / f"n{ranks}"
@@ -219,9 +221,12 @@ def test_partial_slip_two_ranks_equal_one(tmp_path):
     assert b["ranks"] == 2 and b["symmetry"] == "half" and b["nsteps"] == a["nsteps"]
     # the Tresca-finished steps are not compared: a stall test on convergence rates decides them, which the
     # partition's round-off moves (measured 11 and 13); the results below are what agree
+    # psi2 and the contact point's angle are small differences (v_x - R w_y): their round-off is relative to the
+    # incident contact point's (psi1, the incidence angle), not to themselves
+    scale = {"psi2": abs(a["psi1"]), "rebound_angle_contact": 20.0}
     for key in RANK_KEYS:
         va, vb = np.atleast_1d(np.asarray(a[key], dtype=float)), np.atleast_1d(np.asarray(b[key], dtype=float))
-        assert np.abs(vb - va).max() <= 1e-7 * np.abs(va).max(), (key, va, vb)
+        assert np.abs(vb - va).max() <= 1e-7 * max(np.abs(va).max(), scale.get(key, 0.0)), (key, va, vb)
     # the same candidates in another order: match them by their reference x, y, z (the nearest node)
     xa, xb = (np.column_stack([p["x"], p["y"], p["z"]]) for p in (pa, pb))
     dist = np.linalg.norm(xa[:, None, :] - xb[None, :, :], axis=2)
