@@ -404,9 +404,13 @@ class ActiveSetStep:
             active = self._active_set(b, lb, active, gap_tol, where)
         result.lcp_iterations = self._last_iterations
         result.lcp_solved = True
-        self.active = active
         mu, gap = self._mu, self._gap
         self.lam_new[:] = np.where(active, np.maximum(mu, 0.0) / h, 0.0)
+        # the next step starts from the nodes that carry a force, as a resumed run does (restore_contact_state):
+        # a node held in contact by the projection with its force clipped to zero is not carried over (it was,
+        # and Chung and Ooi's spin-only ball at w0 = 0.5 rad/s then cycled 41 <-> 42 nodes for 500 iterations at
+        # step 133, where the run resumed at step 132 settled in 13)
+        self.active = self.lam_new > 0.0
         self.g_new[:] = gap
         result.lcp_residual = float(max(np.abs(gap[active]).max(initial=0.0), max(0.0, -gap.min())))
         sc.accept_increment(self.x)

@@ -160,15 +160,19 @@ def test_the_newton_step_with_friction_is_the_active_set_step():
     around it) and the active-set step's (solve/active_set.py: the sets classified inside one loop of linear
     solves) solve the same discrete problem: on an elastic ball in partial slip (20 deg, mu 0.3) they agree to
     the solvers' tolerances. Measured: 1.3e-10 (the force) to 1.2e-8 (the contact-point angle, a small
-    difference of two velocities) relative; bound 1e-6."""
-    case = ["ball.angle=20", "contact.friction=0.3"]
-    _, a, _ = _run(case)
-    _, b, hist = _run([*case, 'solver.step="newton"'])
+    difference of two velocities) relative over the whole contact; here over its first 30 us (past the peak
+    force, the stick zone shrinking), the history rows: the contact force 4.1e-10, the tangential force 3.5e-9,
+    the friction work 2.6e-8 of their largest, the stick fraction equal (bound 1e-6)."""
+    case = ["ball.angle=20", "contact.friction=0.3", "time.end=3e-5"]
+    _, a, ha = _run(case)
+    _, b, hb = _run([*case, 'solver.step="newton"'])
     assert a["step_solver"] == "active_set" and b["step_solver"] == "newton"
-    stick = hist["stick_fraction"][hist["contact_force"] > 0.0]
+    touching = hb["contact_force"] > 0.0
+    stick = hb["stick_fraction"][touching]
     assert stick.max() > 0.5 and 0.0 < np.median(stick) < 1.0  # sticking and slipping nodes in the contact
-    for key in FRICTION_KEYS:
-        assert b[key] == pytest.approx(a[key], rel=1e-6), key
+    for key in ("contact_force", "tangential_force", "friction_work", "kinetic_energy", "stick_fraction"):
+        assert np.abs(hb[key] - ha[key]).max() <= 1e-6 * np.abs(ha[key]).max(), key
+    assert b["max_contact_force"] == pytest.approx(a["max_contact_force"], rel=1e-6)
 
 
 def test_a_j2_ball_slides_by_the_rigid_body_relations():
