@@ -211,10 +211,12 @@ class ActiveSetStep:
             # plain aggregation: measured 0.82 of the smoothed aggregation's run time on the 40 um quarter ball
             # (more CG iterations, 44 against 35, each cheaper: sparser coarse operators)
             scope.set_default("step_pc_gamg_agg_nsmooths", 0)
-            # one Chebyshev sweep a level (not 2): 47 CG iterations a solve against 36, each cheaper; the time
-            # loop of 10 us of the 40 um quarter ball took 0.67-0.70 of the two-sweep run's (1 rank, side by side;
-            # SOR smoothing 1.4-1.5 of it, plain aggregation with smoothing 1.2, threshold 0.02 1.3)
-            scope.set_default("step_mg_levels_ksp_max_it", 1)
+            # two Chebyshev sweeps a level (PETSc's default). One (-step_mg_levels_ksp_max_it 1: 47 CG iterations a
+            # solve against 36, each cheaper) took 0.67-0.70 of the time loop of 10 us of the 40 um quarter ball (1
+            # rank, side by side; SOR 1.4-1.5, smoothed aggregation 1.2, threshold 0.02 1.3) and the whole 40 um run
+            # 54.6 s on 2 ranks, but a resumed frictional run on 2 ranks then left the uninterrupted one by 4.4e-7 of
+            # the tangential force (1e-7 is the bound; 4e-9 with two sweeps); with rtol 1e-9 as well it held, at 92.7 s
+            # on the (noisy) machine: not the default
         self.inner = PETSc.PC().create(self.comm)
         self._objects.append(self.inner)
         self.inner.setOptionsPrefix("step_")

@@ -331,9 +331,13 @@ def test_a_resumed_oblique_frictional_run_equals_the_uninterrupted_one(case, sha
     assert b["resumed"] is True and b["nsteps"] == a["nsteps"]
     # the count of Tresca-finished steps is not compared: whether a step stalls into the projection turns on
     # its convergence rate, which the first guess (not checkpointed) moves; the results below are what agree
+    # psi2 and the contact point's angle are small differences (v_x - R w_y): their round-off is relative to the
+    # incident contact point's (psi1, the incidence angle), not to themselves (2 ranks, GAMG's one smoothing
+    # sweep: psi2 1.5e-7 of itself, 2.9e-8 of psi1)
+    scale = {"psi2": abs(a["psi1"]), "rebound_angle_contact": scene.ball.angle}
     for key in FRICTION_KEYS:
         va, vb = np.atleast_1d(np.asarray(a[key], dtype=float)), np.atleast_1d(np.asarray(b[key], dtype=float))
-        assert np.abs(vb - va).max() <= 1e-7 * np.abs(va).max(), (key, va, vb)
+        assert np.abs(vb - va).max() <= 1e-7 * max(np.abs(va).max(), scale.get(key, 0.0)), (key, va, vb)
     names, ha = _csv(full / "history.csv")
     names_b, hb = _csv(copy / "history.csv")
     assert names == names_b and ha.shape == hb.shape
