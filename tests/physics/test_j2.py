@@ -374,6 +374,19 @@ def fd_states(h: float, eta: float, n: int, seed: int):
     return eps[keep], ep[keep], al[keep]
 
 
+def central_difference_tangent(eps, ep, al, mat, step: float = 1e-8):
+    """d sigma / d eps (N, m, m) of the return map by central differences of each Mandel strain component
+    (step in strain; the yield strain is 1.2e-2)."""
+    m = eps.shape[1]
+    fd = np.empty((eps.shape[0], m, m))
+    for j in range(m):
+        d = np.zeros(m)
+        d[j] = step
+        fd[:, :, j] = (j2.update(eps + d, ep, al, mat, DT).stress - j2.update(eps - d, ep, al, mat, DT).stress) / (
+            2 * step)
+    return fd
+
+
 @pytest.mark.parametrize("h,eta", MATERIALS)
 @pytest.mark.parametrize("subset", [0.0, 2.0])  # both code paths: all points with masks / gathered subset
 def test_consistent_tangent_finite_differences(h, eta, subset, monkeypatch):
@@ -382,13 +395,7 @@ def test_consistent_tangent_finite_differences(h, eta, subset, monkeypatch):
     mat = material(h, eta)
     r = j2.update(eps, ep, al, mat, DT)
     assert 50 < r.plastic.sum() < len(eps) - 50  # both kinds of point
-    step = 1e-8  # strain; yield strain 1.2e-2
-    fd = np.empty_like(r.tangent)
-    for j in range(4):
-        d = np.zeros(4)
-        d[j] = step
-        fd[:, :, j] = (j2.update(eps + d, ep, al, mat, DT).stress - j2.update(eps - d, ep, al, mat, DT).stress) / (
-            2 * step)
+    fd = central_difference_tangent(eps, ep, al, mat)
     c_norm = np.linalg.norm(j2.elastic_tangent(mat))
     err = np.max(np.abs(fd - r.tangent)) / c_norm
     # Central differences: round-off 1e-16 |sigma| / step ~ 1e-10 |C|, truncation step^2 |d3 sigma| ~ 1e-12 |C|;
@@ -604,13 +611,7 @@ def test_the_3d_consistent_tangent_is_the_derivative_of_the_stress(h, eta):
     mat = material(h, eta)
     r = j2.update(eps, ep, al, mat, DT)
     assert r.tangent.shape == (len(eps), 6, 6) and 20 < r.plastic.sum() < len(eps) - 20  # both kinds
-    step = 1e-8
-    fd = np.empty_like(r.tangent)
-    for j in range(6):
-        d = np.zeros(6)
-        d[j] = step
-        fd[:, :, j] = (j2.update(eps + d, ep, al, mat, DT).stress - j2.update(eps - d, ep, al, mat, DT).stress) / (
-            2 * step)
+    fd = central_difference_tangent(eps, ep, al, mat)
     c = j2.elastic_tangent(mat, 6)
     assert np.max(np.abs(fd - r.tangent)) / np.linalg.norm(c) < 1e-7
     assert np.all(r.tangent[~r.plastic] == c) and np.all(r.tangent == r.tangent.transpose(0, 2, 1))
